@@ -71,6 +71,23 @@ pub struct RunArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Memory for bricks in flight, caches and global structures, e.g. 4G, 512M (default:
+    /// half of the machine's RAM). Counted as anonymous memory; mapped input pages are
+    /// the kernel's to drop.
+    #[arg(long, value_name = "SIZE")]
+    pub memory_limit: Option<String>,
+}
+
+/// A resumable job.
+#[derive(Debug, Args)]
+pub struct JobArgs {
+    /// Folder for the job's manifest and checkpoints (created if absent). An interrupted
+    /// job goes on with --resume; without --work-dir a temporary folder is used and removed.
+    #[arg(long, value_name = "DIR")]
+    pub work_dir: Option<PathBuf>,
+    /// Go on with the job in --work-dir: finished work is taken from its checkpoints.
+    #[arg(long, requires = "work_dir")]
+    pub resume: bool,
 }
 
 #[derive(Debug, Args)]
@@ -218,6 +235,8 @@ pub struct ExtractArgs {
     /// Steps of the offset-point descent at most (each d/2).
     #[arg(long, default_value_t = crate::stage::offsets::DEFAULT_MAX_STEPS)]
     pub max_steps: u32,
+    #[command(flatten)]
+    pub job: JobArgs,
     #[command(flatten)]
     pub run: RunArgs,
 }

@@ -57,7 +57,58 @@ pub struct RunConfig {
     pub brick: [u64; 3],
     pub threads: usize,
     pub progress: ProgressMode,
+    /// Bytes of anonymous memory the job may use (`--memory-limit`).
+    pub memory_limit: u64,
 }
+
+/// Parses a size: a number of bytes with an optional binary suffix K, M, G, T (also KB,
+/// KiB, …), e.g. `4G`, `1.5G`, `512M`.
+pub fn parse_size(flag: &str, s: &str) -> Result<u64, ConfigError> {
+    let t = s.trim();
+    let split = t
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let mult: u64 = match unit.trim().to_ascii_uppercase().as_str() {
+        "" | "B" => 1,
+        "K" | "KB" | "KIB" => 1 << 10,
+        "M" | "MB" | "MIB" => 1 << 20,
+        "G" | "GB" | "GIB" => 1 << 30,
+        "T" | "TB" | "TIB" => 1 << 40,
+        _ => {
+            return Err(flag_error(
+                flag,
+                format!("expected a size such as 4G, 512M or 1073741824, got '{s}'"),
+            ));
+        }
+    };
+    match num.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v * (mult as f64) < 1.8e19 => {
+            Ok((v * mult as f64) as u64)
+        }
+        _ => Err(flag_error(
+            flag,
+            format!("expected a positive size such as 4G, 512M or 1073741824, got '{s}'"),
+        )),
+    }
+}
+
+/// The default memory limit: half of the machine's RAM (MemTotal in /proc/meminfo),
+/// 4 GiB where that cannot be read.
+pub fn default_memory_limit() -> u64 {
+    std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("MemTotal:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse::<u64>().ok())
+        })
+        .map_or(4 << 30, |kb| kb * 1024 / 2)
+}
+
+/// The smallest `--memory-limit` ctmesh accepts.
+pub const MIN_MEMORY_LIMIT: u64 = 64 << 20;
 
 impl RunConfig {
     pub fn from_args(a: &RunArgs) -> Result<RunConfig, ConfigError> {
@@ -91,15 +142,35 @@ impl RunConfig {
         } else {
             a.progress
         };
+        let memory_limit = match &a.memory_limit {
+            None => default_memory_limit(),
+            Some(s) => {
+                let m = parse_size("--memory-limit", s)?;
+                if m < MIN_MEMORY_LIMIT {
+                    return Err(flag_error(
+                        "--memory-limit",
+                        format!("expected at least 64M, got '{s}'"),
+                    ));
+                }
+                m
+            }
+        };
         Ok(RunConfig {
             brick,
             threads,
             progress,
+            memory_limit,
         })
     }
 
+    /// The bytes the bricks in flight may take: half the memory limit.
+    pub fn brick_budget(&self) -> u64 {
+        self.memory_limit / 2
+    }
+
     pub fn driver(&self) -> Result<Driver, PipelineError> {
-        Driver::new(self.threads, Progress::new(self.progress))
+        Ok(Driver::new(self.threads, Progress::new(self.progress))?
+            .with_brick_budget(Some(self.brick_budget())))
     }
 }
 
@@ -195,6 +266,9 @@ pub struct ExtractConfig {
     pub data_term: DataTerm,
     pub lambda: f64,
     pub max_steps: u32,
+    /// `--work-dir`, `--resume`.
+    pub work_dir: Option<PathBuf>,
+    pub resume: bool,
 }
 
 /// Checks an output path given with `flag`: its extension is one of `exts` (returned,
@@ -318,7 +392,45 @@ impl ExtractConfig {
             },
             lambda: a.lambda,
             max_steps: a.max_steps,
+            work_dir: a.job.work_dir.clone(),
+            resume: a.job.resume,
         })
+    }
+
+    /// Every setting that shapes the result, as flag → value, for a job's manifest: a
+    /// resume with any of them changed is refused. Outputs, threads, progress and the
+    /// memory limit are not among them (none changes a byte of the result).
+    pub fn job_parameters(&self) -> std::collections::BTreeMap<String, String> {
+        let mut p = std::collections::BTreeMap::new();
+        let mut put = |k: &str, v: String| {
+            p.insert(k.to_string(), v);
+        };
+        let ms: Vec<String> = self
+            .materials
+            .iter()
+            .map(|m| format!("{}={}+-{}", m.name, m.value, m.tol))
+            .collect();
+        put("--material", ms.join(" "));
+        put("--method", format!("{:?}", self.method).to_lowercase());
+        put("--brick", format!("{:?}", self.run.brick));
+        let opt = |v: Option<f64>| v.map_or("(not given)".to_string(), |x| x.to_string());
+        put("--psf", opt(self.psf));
+        put("--smooth", opt(self.smooth));
+        put(
+            "--thresholds",
+            if self.paper_thresholds {
+                "paper"
+            } else {
+                "blur"
+            }
+            .into(),
+        );
+        put("--subvoxel", format!("{:?}", self.subvoxel));
+        put("--normals", format!("{:?}", self.normals));
+        put("--data-term", format!("{:?}", self.data_term));
+        put("--lambda", self.lambda.to_string());
+        put("--max-steps", self.max_steps.to_string());
+        p
     }
 }
 

@@ -52,7 +52,11 @@ fn main() -> ExitCode {
             // One line: the error and its causes, joined.
             let msg = format!("{e:#}").replace('\n', " ");
             eprintln!("ctmesh: error: {msg}");
-            ExitCode::FAILURE
+            if e.downcast_ref::<commands::extract::Interrupted>().is_some() {
+                ExitCode::from(130)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -8,8 +8,10 @@ use crate::mesh::obj::write_obj;
 use crate::mesh::ply::{PlyFormat, write_ply};
 use crate::mesh::points::{PointRecord, write_points};
 use crate::mesh::stl::write_stl;
-use crate::pipeline::extract::MeshResult;
+use crate::pipeline::Halt;
 use crate::pipeline::extract::{self, EdgeResult};
+use crate::pipeline::extract::{ExtractError, MeshResult};
+use crate::pipeline::job::{Fingerprint, Manifest, WorkDir};
 use crate::volume::writer::NrrdBrickWriter;
 use crate::volume::{self, Volume};
 
@@ -20,11 +22,53 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
     for w in &cfg.warnings {
         eprintln!("ctmesh: warning: {w}");
     }
+    let work = match &cfg.work_dir {
+        Some(dir) => {
+            let fp = Fingerprint::of(vol.info(), vol.data(), driver.pool());
+            WorkDir::open(dir, cfg.resume, &Manifest::new(fp, cfg.job_parameters()))?
+        }
+        None => WorkDir::temporary()?,
+    };
+    crate::pipeline::install_interrupt_handler()?;
+    let r = run_job(&cfg, &vol, &driver, &work);
+    match r {
+        Err(e)
+            if matches!(
+                e.downcast_ref(),
+                Some(ExtractError::Halt(Halt::Interrupted))
+            ) =>
+        {
+            Err(match &cfg.work_dir {
+                Some(d) => anyhow::Error::new(Interrupted(format!(
+                    "interrupted; finished work is saved in {0}: go on with --resume --work-dir {0}",
+                    d.display()
+                ))),
+                None => anyhow::Error::new(Interrupted(
+                    "interrupted (give --work-dir DIR to make a job resumable)".into(),
+                )),
+            })
+        }
+        r => r,
+    }
+}
+
+/// A job stopped by Ctrl-C; the binary exits with 130 for it.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Interrupted(pub String);
+
+fn run_job(
+    cfg: &ExtractConfig,
+    vol: &volume::MappedVolume,
+    driver: &crate::pipeline::Driver,
+    work: &WorkDir,
+) -> Result<()> {
+    let w = Some(work);
     match cfg.method {
         Method::Edge => {
-            let r = extract::edges_and_labels(&cfg, &vol, &driver)?;
+            let r = extract::edges_and_labels_in(cfg, vol, driver, w)?;
             if let Some(p) = &cfg.edge_points {
-                write_edge_points(p, &r, &vol, cfg.ascii)
+                write_edge_points(p, &r, vol, cfg.ascii)
                     .with_context(|| format!("--edge-points {}", p.display()))?;
             }
             if r.report.kept == 0 {
@@ -49,15 +93,15 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
                 r.report.changed_by_graphcut,
             ));
             if cfg.output.is_some() || cfg.labels.is_some() {
-                let mut labels = label_writer(&cfg, &vol)?;
-                let m = extract::mesh_edges(&cfg, &vol, &driver, &r, labels.as_mut())?;
-                finish(&cfg, m, labels, &driver)?;
+                let mut labels = label_writer(cfg, vol)?;
+                let m = extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w)?;
+                finish(cfg, m, labels, driver)?;
             }
         }
         Method::Iso => {
-            let mut labels = label_writer(&cfg, &vol)?;
-            let m = extract::mesh_iso(&cfg, &vol, &driver, labels.as_mut())?;
-            finish(&cfg, m, labels, &driver)?;
+            let mut labels = label_writer(cfg, vol)?;
+            let m = extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w)?;
+            finish(cfg, m, labels, driver)?;
         }
     }
     Ok(())

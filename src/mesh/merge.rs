@@ -34,7 +34,7 @@ use super::{Frame, Mesh, MeshError};
 pub const NO_VERTEX: u64 = u64::MAX;
 
 /// The polygon dual to one crossed grid edge.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Quad {
     /// Global id of the grid edge (orders the faces of the mesh).
     pub edge: u64,
@@ -50,7 +50,7 @@ pub struct Quad {
 
 /// What one brick contributes: the vertices it owns and the polygons of the grid edges it
 /// owns.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MeshPiece {
     /// `(key, position in voxel units)`, ascending key.
     pub vertices: Vec<(u64, [f64; 3])>,

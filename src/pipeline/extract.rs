@@ -18,7 +18,8 @@ use crate::grid::{Brick, BrickGrid, Extent, global_coord, global_index};
 use crate::materials::min_contrast;
 use crate::mesh::merge::Merger;
 use crate::mesh::{Frame, Mesh, MeshError};
-use crate::pipeline::{BrickData, Driver};
+use crate::pipeline::job::{JobError, WorkDir};
+use crate::pipeline::{BrickData, Driver, Halt, UnitStore};
 use crate::stage::contour::{
     self, ContourParams, ContourScratch, ContourStats, ImplicitField, LabelBrick,
 };
@@ -53,6 +54,31 @@ pub enum ExtractError {
     Mesh(#[from] MeshError),
     #[error("--labels: {0}")]
     LabelVolume(std::io::Error),
+    #[error(transparent)]
+    Halt(#[from] Halt),
+    #[error(transparent)]
+    Job(#[from] JobError),
+}
+
+/// The checkpoint units of `stage` when the job keeps them.
+fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, ExtractError> {
+    Ok(match work {
+        Some(w) => w.checkpoints(stage)?,
+        None => None,
+    })
+}
+
+/// The graph-cut's result, saved as one unit.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct GraphcutUnit {
+    labels: Vec<[u8; 2]>,
+    graph_edges: u64,
+    components: u64,
+    max_rounds: u64,
+    moves: u64,
+    energy_initial: f64,
+    energy_final: f64,
+    changed_by_graphcut: u64,
 }
 
 /// What the edge phases found, with the figures a user wants to see.
@@ -111,6 +137,17 @@ pub fn edges_and_labels(
     volume: &dyn Volume,
     driver: &Driver,
 ) -> Result<EdgeResult, ExtractError> {
+    edges_and_labels_in(cfg, volume, driver, None)
+}
+
+/// [`edges_and_labels`] in a job's work folder: finished units are saved there, and those
+/// an earlier run saved are taken instead of being redone.
+pub fn edges_and_labels_in(
+    cfg: &ExtractConfig,
+    volume: &dyn Volume,
+    driver: &Driver,
+    work: Option<&WorkDir>,
+) -> Result<EdgeResult, ExtractError> {
     let info = volume.info().clone();
     let values: Vec<f64> = cfg.materials.iter().map(|m| m.value).collect();
     let mut params = edge_params(cfg, volume);
@@ -123,12 +160,14 @@ pub fn edges_and_labels(
     let grid = BrickGrid::new(info.dims, cfg.run.brick, edges::halo(&params));
     let mut samples: Vec<BlurSample> = Vec::new();
     let mut gradients = GradientHistogram::default();
-    driver.map_bricks(
+    driver.map_bricks_saved(
         "survey",
         volume,
         &grid,
+        units(work, "survey")?.as_ref(),
         |b: &BrickData, scratch: &mut EdgeScratch| {
             edges::survey(&b.values, &b.brick.sample, &b.brick.core, &params, scratch)
+                .map_err(ExtractError::from)
         },
         |_, s| {
             samples.extend(s.blur);
@@ -177,10 +216,11 @@ pub fn edges_and_labels(
     params.blur_every = 0;
     params.prune = Some(Prune { t_low, t_high });
     let mut bricks: Vec<BrickEdges> = Vec::with_capacity(grid.len() as usize);
-    driver.map_bricks(
+    driver.map_bricks_saved(
         "edges",
         volume,
         &grid,
+        units(work, "edges")?.as_ref(),
         |b: &BrickData, scratch: &mut EdgeScratch| {
             edges::detect(
                 &b.values,
@@ -190,6 +230,7 @@ pub fn edges_and_labels(
                 t_low as f32,
                 scratch,
             )
+            .map_err(ExtractError::from)
         },
         |_, e| {
             bricks.push(e);
@@ -232,10 +273,11 @@ pub fn edges_and_labels(
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
     let mut offs: Vec<Option<[OffsetPoint; 2]>> = vec![None; points.len()];
-    driver.map_bricks(
+    driver.map_bricks_saved(
         "offsets",
         volume,
         &ogrid,
+        units(work, "offsets")?.as_ref(),
         |b: &BrickData, _: &mut ()| {
             let inputs: Vec<EdgeInput> = by_brick[b.brick.index as usize]
                 .iter()
@@ -276,7 +318,66 @@ pub fn edges_and_labels(
     }
     report.offset_points = 2 * report.kept;
 
-    // Global: the graph, the energy, α-expansion.
+    // Global: the graph, the energy, α-expansion — one unit of work.
+    let store = units(work, "graphcut")?;
+    let saved = match store.as_ref().and_then(|s| s.load::<GraphcutUnit>(0)) {
+        Some(Ok(u)) if u.labels.len() == points.len() => {
+            driver
+                .progress()
+                .message("graphcut: 1 of 1 graphs taken from checkpoints");
+            Some(u)
+        }
+        Some(Ok(_)) => None,
+        Some(Err(e)) => {
+            driver
+                .progress()
+                .message(&format!("checkpoint {e}; redoing that unit"));
+            None
+        }
+        None => None,
+    };
+    let unit = match saved {
+        Some(u) => u,
+        None => {
+            if crate::pipeline::interrupted() {
+                return Err(Halt::Interrupted.into());
+            }
+            let u = graphcut(cfg, &info, driver, &points, &offs, raw_sigma)?;
+            if let Some(s) = &store {
+                s.save(0, &u).map_err(Halt::from)?;
+            }
+            u
+        }
+    };
+    report.graph_edges = unit.graph_edges;
+    report.components = unit.components;
+    report.max_rounds = unit.max_rounds;
+    report.moves = unit.moves;
+    report.energy_initial = unit.energy_initial;
+    report.energy_final = unit.energy_final;
+    report.changed_by_graphcut = unit.changed_by_graphcut;
+    let labels = unit.labels;
+    Ok(EdgeResult {
+        grid,
+        points,
+        by_brick,
+        offsets: offs,
+        labels,
+        report,
+    })
+}
+
+/// The edge-point graph, its energy and α-expansion per connected component (METHOD.md
+/// Step 2); the labels of the offset-points `[+n side, −n side]`.
+fn graphcut(
+    cfg: &ExtractConfig,
+    info: &VolumeInfo,
+    driver: &Driver,
+    points: &[EdgePoint],
+    offs: &[[OffsetPoint; 2]],
+    raw_sigma: Option<f64>,
+) -> Result<GraphcutUnit, ExtractError> {
+    let d = EdgeParams::new(info.dims, info.spacing).d();
     let voxels: Vec<u64> = points.iter().map(|e| e.index).collect();
     let normals: Vec<[f64; 3]> = points.iter().map(|e| e.n.map(f64::from)).collect();
     let positions: Vec<[f64; 3]> = points.iter().map(|e| e.p).collect();
@@ -298,7 +399,7 @@ pub fn edges_and_labels(
     };
     let node = |k: u32| &offs[(k / 2) as usize][(k % 2) as usize];
     let mut unary = Vec::with_capacity(offs.len() * 2 * cfg.materials.len());
-    for o in &offs {
+    for o in offs {
         for q in o.iter() {
             energy::data_costs(q, &cfg.materials, &eparams, &mut unary);
         }
@@ -307,19 +408,14 @@ pub fn edges_and_labels(
         .iter()
         .map(|&(a, b)| (a, b, energy::smoothness(node(a), node(b), &eparams)))
         .collect();
-    report.graph_edges = weighted.len() as u64;
+    let graph_edges = weighted.len() as u64;
     drop(pairs);
     let problem = crate::maxflow::PottsProblem::new(cfg.materials.len(), unary, weighted)?;
     let initial = problem.argmin_labels();
     let stage = driver.progress().stage("graphcut", 1, "graphs");
     let solution = crate::maxflow::solve_all(&problem, driver.pool());
     stage.finish();
-    report.components = solution.stats.components.len() as u64;
-    report.max_rounds = solution.stats.max_rounds() as u64;
-    report.moves = solution.stats.total_moves() as u64;
-    report.energy_initial = problem.energy(&initial).map(f64::from).unwrap_or(f64::NAN);
-    report.energy_final = solution.energy as f64;
-    report.changed_by_graphcut = initial
+    let changed_by_graphcut = initial
         .iter()
         .zip(&solution.labels)
         .filter(|(a, b)| a != b)
@@ -330,13 +426,15 @@ pub fn edges_and_labels(
         .chunks_exact(2)
         .map(|l| [l[0] as u8, l[1] as u8])
         .collect();
-    Ok(EdgeResult {
-        grid,
-        points,
-        by_brick,
-        offsets: offs,
+    Ok(GraphcutUnit {
         labels,
-        report,
+        graph_edges,
+        components: solution.stats.components.len() as u64,
+        max_rounds: solution.stats.max_rounds() as u64,
+        moves: solution.stats.total_moves() as u64,
+        energy_initial: problem.energy(&initial).map(f64::from).unwrap_or(f64::NAN),
+        energy_final: solution.energy as f64,
+        changed_by_graphcut,
     })
 }
 
@@ -446,6 +544,18 @@ pub fn mesh_edges(
     res: &EdgeResult,
     labels_out: Option<&mut NrrdBrickWriter>,
 ) -> Result<MeshResult, ExtractError> {
+    mesh_edges_in(cfg, volume, driver, res, labels_out, None)
+}
+
+/// [`mesh_edges`] in a job's work folder (see [`edges_and_labels_in`]).
+pub fn mesh_edges_in(
+    cfg: &ExtractConfig,
+    volume: &dyn Volume,
+    driver: &Driver,
+    res: &EdgeResult,
+    labels_out: Option<&mut NrrdBrickWriter>,
+    work: Option<&WorkDir>,
+) -> Result<MeshResult, ExtractError> {
     let info = volume.info().clone();
     let dims = info.dims;
     let n = cfg.materials.len();
@@ -460,10 +570,11 @@ pub fn mesh_edges(
     // Phase 3: labels on each core, and the regions where none is defined.
     let grid = BrickGrid::new(dims, cfg.run.brick, [0; 3]);
     let mut regions: Vec<RegionBrick> = Vec::with_capacity(grid.len() as usize);
-    driver.map_bricks(
+    driver.map_bricks_saved(
         "regions",
         volume,
         &grid,
+        units(work, "regions")?.as_ref(),
         |b: &BrickData, _: &mut ()| {
             let core = b.brick.core;
             let f = implicit::evaluate(oriented_points(res, &core.pad_by(reach)), &core, &iparams);
@@ -484,10 +595,12 @@ pub fn mesh_edges(
     // Phase 4: contour every brick.
     let cparams = ContourParams::default();
     let mut sink = MeshSink::new(labels_out);
-    driver.run_ordered(
+    driver.run_ordered_saved(
         "contour",
         "bricks",
         grid.bricks(),
+        |b: &Brick| b.index,
+        units(work, "contour")?.as_ref(),
         Ok::<_, ExtractError>,
         |b: Brick, scratch: &mut ContourScratch| {
             let core = b.core;
@@ -533,9 +646,9 @@ pub fn mesh_edges(
                 &cparams,
                 scratch,
             )?;
-            Ok((core, core_final, out))
+            Ok((core_final, out))
         },
-        |_, (core, core_final, out)| sink.take(&core, &core_final, out),
+        |seq, (core_final, out)| sink.take(&grid.brick(seq).core, &core_final, out),
     )?;
     drop(regions);
     sink.finish(&info, report)
@@ -592,15 +705,27 @@ pub fn mesh_iso(
     driver: &Driver,
     labels_out: Option<&mut NrrdBrickWriter>,
 ) -> Result<MeshResult, ExtractError> {
+    mesh_iso_in(cfg, volume, driver, labels_out, None)
+}
+
+/// [`mesh_iso`] in a job's work folder.
+pub fn mesh_iso_in(
+    cfg: &ExtractConfig,
+    volume: &dyn Volume,
+    driver: &Driver,
+    labels_out: Option<&mut NrrdBrickWriter>,
+    work: Option<&WorkDir>,
+) -> Result<MeshResult, ExtractError> {
     let info = volume.info().clone();
     let dims = info.dims;
     let grid = BrickGrid::new(dims, cfg.run.brick, [contour::LABEL_HALO + iso::HALO; 3]);
     let cparams = ContourParams::default();
     let mut sink = MeshSink::new(labels_out);
-    driver.map_bricks(
+    driver.map_bricks_saved(
         "contour",
         volume,
         &grid,
+        units(work, "contour")?.as_ref(),
         |b: &BrickData, scratch: &mut ContourScratch| {
             let field = IsoField::new(&b.values, &b.brick.sample, &cfg.materials);
             let lext = contour::label_extent(&b.brick.core).intersect(&grid.volume);

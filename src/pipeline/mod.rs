@@ -9,15 +9,21 @@
 //! depends on thread timing (polars-stream's morsel sequence numbers; OpenVDB's
 //! `VolumeToMesh` phases).
 
+pub mod checkpoint;
 pub mod extract;
+pub mod job;
 pub mod progress;
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use crossbeam_channel::{bounded, unbounded};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 
 use crate::grid::{Brick, BrickGrid};
 use crate::volume::Volume;
+pub use checkpoint::{CheckpointError, UnitStore};
 pub use progress::{Memory, Progress, ProgressMode};
 
 /// Errors of the driver itself.
@@ -25,6 +31,44 @@ pub use progress::{Memory, Progress, ProgressMode};
 pub enum PipelineError {
     #[error("--threads: could not start {threads} worker threads: {message}")]
     ThreadPool { threads: usize, message: String },
+    #[error("could not install the Ctrl-C handler: {0}")]
+    Signal(String),
+}
+
+/// Why a resumable phase stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum Halt {
+    /// Ctrl-C (SIGINT) or SIGTERM: every finished unit is saved.
+    #[error("interrupted")]
+    Interrupted,
+    #[error("checkpoint: {0}")]
+    Checkpoint(#[from] CheckpointError),
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Makes Ctrl-C (and SIGTERM) ask the driver to stop at the next unit boundary instead of
+/// killing the process, so finished units stay saved and temporary files are removed.
+/// A second Ctrl-C while stopping exits at once.
+/// Installing it again (a second job in the same process) is a no-op.
+pub fn install_interrupt_handler() -> Result<(), PipelineError> {
+    static INSTALLED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    INSTALLED
+        .get_or_init(|| {
+            ctrlc::set_handler(|| {
+                if STOP.swap(true, Ordering::SeqCst) {
+                    std::process::exit(130);
+                }
+            })
+            .map_err(|e| e.to_string())
+        })
+        .clone()
+        .map_err(PipelineError::Signal)
+}
+
+/// Whether a stop was asked for.
+pub fn interrupted() -> bool {
+    STOP.load(Ordering::SeqCst)
 }
 
 /// A brick's samples: `values` is laid out over `brick.sample`, x fastest, with voxels
@@ -39,7 +83,38 @@ pub struct Driver {
     pool: rayon::ThreadPool,
     threads: usize,
     in_flight: usize,
+    /// Bytes the bricks in flight may take (samples and per-brick results); `None`: no limit.
+    brick_budget: Option<u64>,
     progress: Progress,
+}
+
+/// How a phase's units are saved and found again (only phases whose results serialise).
+trait Codec<T>: Sync {
+    /// The unit's saved result, if there is a usable one.
+    fn load(&self, unit: u64, progress: &Progress) -> Option<T>;
+    fn save(&self, unit: u64, t: &T) -> Result<(), CheckpointError>;
+}
+
+impl<T: Serialize + DeserializeOwned> Codec<T> for UnitStore {
+    fn load(&self, unit: u64, progress: &Progress) -> Option<T> {
+        match UnitStore::load(self, unit)? {
+            Ok(t) => Some(t),
+            Err(e) => {
+                progress.message(&format!("checkpoint {e}; redoing that unit"));
+                None
+            }
+        }
+    }
+
+    fn save(&self, unit: u64, t: &T) -> Result<(), CheckpointError> {
+        UnitStore::save(self, unit, t)
+    }
+}
+
+/// An item on its way to a worker: to compute, or already finished in an earlier run.
+enum Unit<L, T> {
+    Fresh(L),
+    Saved(T),
 }
 
 impl Driver {
@@ -62,8 +137,16 @@ impl Driver {
             pool,
             threads,
             in_flight: 2 * threads + 2,
+            brick_budget: None,
             progress,
         })
+    }
+
+    /// Bounds the bytes of the bricks in flight: a phase whose bricks take `b` bytes each
+    /// holds at most `budget / b` of them (never fewer than one per worker plus one).
+    pub fn with_brick_budget(mut self, budget: Option<u64>) -> Driver {
+        self.brick_budget = budget;
+        self
     }
 
     pub fn threads(&self) -> usize {
@@ -73,6 +156,14 @@ impl Driver {
     /// The most items loaded but not yet consumed by a sink, at any moment.
     pub fn in_flight(&self) -> usize {
         self.in_flight
+    }
+
+    /// The items in flight for bricks of `bytes` each, within the brick budget.
+    pub fn in_flight_for(&self, bytes: u64) -> usize {
+        match self.brick_budget {
+            None => self.in_flight,
+            Some(b) => ((b / bytes.max(1)) as usize).clamp(self.threads + 1, self.in_flight),
+        }
     }
 
     pub fn progress(&self) -> &Progress {
@@ -92,6 +183,59 @@ impl Driver {
         volume: &dyn Volume,
         grid: &BrickGrid,
         work: F,
+        sink: S,
+    ) -> Result<(), E>
+    where
+        T: Send,
+        W: Default,
+        E: Send,
+        F: Fn(&BrickData, &mut W) -> Result<T, E> + Sync,
+        S: FnMut(Brick, T) -> Result<(), E>,
+    {
+        self.bricks_inner(stage, volume, grid, None, None, work, sink)
+    }
+
+    /// [`Driver::map_bricks`] for a phase of a resumable job: a brick whose unit `store`
+    /// holds (from an earlier, interrupted run) is not read nor computed again; every
+    /// computed brick's result is saved there before the sink sees it. Stops with
+    /// [`Halt::Interrupted`] at the next brick after Ctrl-C.
+    pub fn map_bricks_saved<T, W, E, F, S>(
+        &self,
+        stage: &str,
+        volume: &dyn Volume,
+        grid: &BrickGrid,
+        store: Option<&UnitStore>,
+        work: F,
+        sink: S,
+    ) -> Result<(), E>
+    where
+        T: Send + Serialize + DeserializeOwned,
+        W: Default,
+        E: Send + From<Halt>,
+        F: Fn(&BrickData, &mut W) -> Result<T, E> + Sync,
+        S: FnMut(Brick, T) -> Result<(), E>,
+    {
+        let codec = store.map(|s| s as &dyn Codec<T>);
+        self.bricks_inner(
+            stage,
+            volume,
+            grid,
+            codec,
+            Some(&|h| E::from(h)),
+            work,
+            sink,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn bricks_inner<T, W, E, F, S>(
+        &self,
+        stage: &str,
+        volume: &dyn Volume,
+        grid: &BrickGrid,
+        codec: Option<&dyn Codec<T>>,
+        halt: Option<&(dyn Fn(Halt) -> E + Sync)>,
+        work: F,
         mut sink: S,
     ) -> Result<(), E>
     where
@@ -110,19 +254,24 @@ impl Driver {
             volume.read_box(&brick.sample, &mut values);
             Ok(BrickData { brick, values })
         };
-        let work = |data: BrickData, scratch: &mut W| -> Result<(Brick, T), E> {
+        let work = |data: BrickData, scratch: &mut W| -> Result<T, E> {
             let r = work(&data, scratch);
-            let brick = data.brick;
             let _ = free_tx.send(data.values);
-            r.map(|t| (brick, t))
+            r
         };
-        self.run_ordered(
+        // Samples, and results and scratch of about as much again.
+        let bytes = grid.brick(0).sample.len() * 4 * 2;
+        self.run_inner(
             stage,
             "bricks",
             grid.bricks(),
+            |b: &Brick| b.index,
             load,
             work,
-            |_, (brick, t)| sink(brick, t),
+            |seq, t| sink(grid.brick(seq), t),
+            codec,
+            halt,
+            self.in_flight_for(bytes),
         )
     }
 
@@ -135,7 +284,76 @@ impl Driver {
         items: impl ExactSizeIterator<Item = I> + Send,
         load: impl FnMut(I) -> Result<L, E> + Send,
         work: impl Fn(L, &mut W) -> Result<T, E> + Sync,
+        sink: impl FnMut(u64, T) -> Result<(), E>,
+    ) -> Result<(), E>
+    where
+        L: Send,
+        T: Send,
+        W: Default,
+        E: Send,
+    {
+        self.run_inner(
+            stage,
+            unit,
+            items,
+            |_: &I| 0,
+            load,
+            work,
+            sink,
+            None,
+            None,
+            self.in_flight,
+        )
+    }
+
+    /// [`Driver::run_ordered`] for a phase of a resumable job (see
+    /// [`Driver::map_bricks_saved`]); `unit_of` numbers the items' units.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_ordered_saved<I, L, T, W, E>(
+        &self,
+        stage: &str,
+        unit: &str,
+        items: impl ExactSizeIterator<Item = I> + Send,
+        unit_of: impl Fn(&I) -> u64 + Send,
+        store: Option<&UnitStore>,
+        load: impl FnMut(I) -> Result<L, E> + Send,
+        work: impl Fn(L, &mut W) -> Result<T, E> + Sync,
+        sink: impl FnMut(u64, T) -> Result<(), E>,
+    ) -> Result<(), E>
+    where
+        L: Send,
+        T: Send + Serialize + DeserializeOwned,
+        W: Default,
+        E: Send + From<Halt>,
+    {
+        let codec = store.map(|s| s as &dyn Codec<T>);
+        self.run_inner(
+            stage,
+            unit,
+            items,
+            unit_of,
+            load,
+            work,
+            sink,
+            codec,
+            Some(&|h| E::from(h)),
+            self.in_flight,
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run_inner<I, L, T, W, E>(
+        &self,
+        stage: &str,
+        unit: &str,
+        items: impl ExactSizeIterator<Item = I> + Send,
+        unit_of: impl Fn(&I) -> u64 + Send,
+        load: impl FnMut(I) -> Result<L, E> + Send,
+        work: impl Fn(L, &mut W) -> Result<T, E> + Sync,
         mut sink: impl FnMut(u64, T) -> Result<(), E>,
+        codec: Option<&dyn Codec<T>>,
+        halt: Option<&(dyn Fn(Halt) -> E + Sync)>,
+        in_flight: usize,
     ) -> Result<(), E>
     where
         L: Send,
@@ -144,12 +362,14 @@ impl Driver {
         E: Send,
     {
         let bar = self.progress.stage(stage, items.len() as u64, unit);
+        let reused = AtomicU64::new(0);
         let mut load = load;
         let work = &work;
+        let (reused_ref, progress) = (&reused, &self.progress);
         let result = std::thread::scope(|ts| {
-            let (work_tx, work_rx) = bounded::<(u64, L)>(self.threads);
-            let (res_tx, res_rx) = bounded::<(u64, Result<T, E>)>(self.in_flight);
-            let (tok_tx, tok_rx) = bounded::<()>(self.in_flight);
+            let (work_tx, work_rx) = bounded::<(u64, u64, Unit<L, T>)>(self.threads);
+            let (res_tx, res_rx) = bounded::<(u64, Result<T, E>)>(in_flight);
+            let (tok_tx, tok_rx) = bounded::<()>(in_flight);
 
             let reader_res = res_tx.clone();
             ts.spawn(move || {
@@ -158,9 +378,21 @@ impl Driver {
                     if tok_tx.send(()).is_err() {
                         return;
                     }
-                    match load(item) {
+                    if let Some(h) = halt.filter(|_| interrupted()) {
+                        let _ = reader_res.send((seq, Err(h(Halt::Interrupted))));
+                        return;
+                    }
+                    let u = unit_of(&item);
+                    let next = match codec.and_then(|c| c.load(u, progress)) {
+                        Some(t) => {
+                            reused_ref.fetch_add(1, Ordering::Relaxed);
+                            Ok(Unit::Saved(t))
+                        }
+                        None => load(item).map(Unit::Fresh),
+                    };
+                    match next {
                         Ok(l) => {
-                            if work_tx.send((seq, l)).is_err() {
+                            if work_tx.send((seq, u, l)).is_err() {
                                 return;
                             }
                         }
@@ -178,8 +410,17 @@ impl Driver {
                     let tx = res_tx.clone();
                     s.spawn(move |_| {
                         let mut scratch = W::default();
-                        for (seq, l) in rx {
-                            if tx.send((seq, work(l, &mut scratch))).is_err() {
+                        for (seq, u, l) in rx {
+                            let r = match l {
+                                Unit::Saved(t) => Ok(t),
+                                Unit::Fresh(l) => work(l, &mut scratch).and_then(|t| {
+                                    match (codec.map(|c| c.save(u, &t)), halt) {
+                                        (Some(Err(e)), Some(h)) => Err(h(Halt::Checkpoint(e))),
+                                        _ => Ok(t),
+                                    }
+                                }),
+                            };
+                            if tx.send((seq, r)).is_err() {
                                 return;
                             }
                         }
@@ -209,6 +450,13 @@ impl Driver {
                 result
             })
         });
+        let reused = reused.into_inner();
+        if reused > 0 {
+            self.progress.message(&format!(
+                "{stage}: {reused} of {} {unit} taken from checkpoints",
+                bar.total()
+            ));
+        }
         if result.is_ok() {
             bar.finish();
         }

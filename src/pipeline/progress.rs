@@ -113,6 +113,7 @@ impl Progress {
             done: AtomicU64::new(0),
             started: Instant::now(),
             last_json: Mutex::new(None),
+            last_percent: AtomicU64::new(0),
             bar,
         };
         s.emit(true);
@@ -143,6 +144,8 @@ pub struct Stage {
     done: AtomicU64,
     started: Instant,
     last_json: Mutex<Option<Instant>>,
+    /// The whole percent of `total` at the last JSON line.
+    last_percent: AtomicU64,
     bar: Option<ProgressBar>,
 }
 
@@ -153,6 +156,10 @@ impl Stage {
             b.inc(n);
         }
         self.emit(false);
+    }
+
+    pub fn total(&self) -> u64 {
+        self.total
     }
 
     pub fn done(&self) -> u64 {
@@ -172,14 +179,20 @@ impl Stage {
         let Sink::Json(lock) = &*self.progress.sink else {
             return;
         };
+        // A line at least every whole percent of the stage and every half second, so a
+        // scheduler sees steady steps on long stages without a flood on short ones.
+        let done = self.done();
+        let percent = (done * 100).checked_div(self.total).unwrap_or(100);
         {
             let mut last = self.last_json.lock().unwrap_or_else(|e| e.into_inner());
-            if !force && last.is_some_and(|t| t.elapsed() < Duration::from_millis(500)) {
+            let stepped = percent > self.last_percent.load(Ordering::Relaxed);
+            if !force && !stepped && last.is_some_and(|t| t.elapsed() < Duration::from_millis(500))
+            {
                 return;
             }
             *last = Some(Instant::now());
+            self.last_percent.store(percent, Ordering::Relaxed);
         }
-        let done = self.done();
         let elapsed = self.started.elapsed().as_secs_f64();
         let eta = if done == 0 || done >= self.total {
             if done >= self.total { 0.0 } else { f64::NAN }

@@ -150,7 +150,7 @@ pub struct LabelBrick {
 }
 
 /// Counts of what the contouring of a brick did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ContourStats {
     pub cell_vertices: u64,
     pub face_vertices: u64,
@@ -189,7 +189,7 @@ impl std::ops::AddAssign for ContourStats {
 }
 
 /// One brick's result.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ContourOutput {
     pub piece: MeshPiece,
     pub stats: ContourStats,

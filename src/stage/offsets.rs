@@ -83,7 +83,7 @@ pub struct EdgeInput {
 }
 
 /// Why a descent ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Stop {
     /// `|g|` down to the flat level.
     Flat,
@@ -96,7 +96,7 @@ pub enum Stop {
 }
 
 /// One offset-point after its descent.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct OffsetPoint {
     /// Voxel units.
     pub pos: [f64; 3],
@@ -112,7 +112,7 @@ pub struct OffsetPoint {
 
 /// A ridge (or valley) of the profile along the normal: signed peak excess `peak` and area
 /// `area` (physical length × CT value) over the value `out` on the edge's other side.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Ridge {
     pub peak: f32,
     pub area: f32,

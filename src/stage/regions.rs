@@ -18,7 +18,7 @@ use crate::grid::{BrickGrid, Extent, global_index};
 pub const UNDEFINED: u8 = 255;
 
 /// One brick's regions of undefined points.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RegionBrick {
     pub core: Extent,
     /// Component of each core point (x fastest), `u32::MAX` where labelled.

@@ -82,6 +82,12 @@ impl MappedVolume {
         })
     }
 
+    /// The raw bytes of every voxel, in global linear order and the file's byte order
+    /// (for fingerprinting the input of a resumable job).
+    pub fn data(&self) -> &[u8] {
+        &self.map[self.offset..self.offset + self.info.byte_len() as usize]
+    }
+
     /// Raw bytes of voxels `[start, start + n)` in global linear order.
     fn bytes(&self, start: u64, n: usize) -> &[u8] {
         let s = self.info.dtype.size();

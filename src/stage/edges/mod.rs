@@ -255,7 +255,7 @@ pub fn halo(params: &EdgeParams) -> [u64; 3] {
 }
 
 /// One edge-point.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EdgePoint {
     /// Global index of the edge-voxel `v` (x fastest).
     pub index: u64,
@@ -281,7 +281,7 @@ impl EdgePoint {
 }
 
 /// Counts of one brick (summed over bricks they do not depend on the brick shape).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct EdgeStats {
     /// Core voxels with `|g| > floor`.
     pub candidates: u64,
@@ -295,7 +295,7 @@ pub struct EdgeStats {
 }
 
 /// The edge-points of one brick's core, sorted by global index.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BrickEdges {
     pub core: Extent,
     pub dims: [u64; 3],
@@ -387,7 +387,7 @@ pub fn detect(
 }
 
 /// What the survey pass learns from one brick.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Survey {
     /// Blur samples of the edge-voxels with `|g| > params.blur_floor` chosen by
     /// `params.blur_every` (the same points, with the same values, as [`detect`] gives).

@@ -330,7 +330,7 @@ pub const NOISE_FACTOR: f64 = 2.0;
 
 /// `|g|` over the voxels of the cores, in 16 bins per octave (the bins of `|g|²` by its f32
 /// exponent and top five mantissa bits): a few kB per brick, merged by adding counts.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct GradientHistogram {
     pub counts: Vec<u64>,
 }
@@ -444,7 +444,7 @@ pub fn noise_low(t_low: f64, t_high: f64, hist: &GradientHistogram) -> f64 {
 }
 
 /// One point's contribution to the blur estimate: its `|g|` and its σ (voxels).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BlurSample {
     pub g: f32,
     pub sigma: f32,
