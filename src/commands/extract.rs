@@ -5,12 +5,13 @@ use anyhow::{Context, Result};
 use crate::cli::{ExtractArgs, Method};
 use crate::config::{ExtractConfig, MeshFormat};
 use crate::mesh::obj::write_obj;
-use crate::mesh::ply::{PlyFormat, write_ply};
+use crate::mesh::ply::{PlyFormat, PlyWriter};
 use crate::mesh::points::{PointRecord, write_points};
 use crate::mesh::stl::write_stl;
+use crate::mesh::{Mesh, MeshError, MeshOut};
 use crate::pipeline::Halt;
 use crate::pipeline::extract::{self, EdgeResult};
-use crate::pipeline::extract::{ExtractError, MeshResult};
+use crate::pipeline::extract::{ExtractError, MeshReport};
 use crate::pipeline::job::{Fingerprint, Manifest, WorkDir};
 use crate::volume::writer::NrrdBrickWriter;
 use crate::volume::{self, Volume};
@@ -66,7 +67,10 @@ fn run_job(
     let w = Some(work);
     match cfg.method {
         Method::Edge => {
-            let r = extract::edges_and_labels_in(cfg, vol, driver, w)?;
+            let mut r = extract::edges_and_labels_in(cfg, vol, driver, w)?;
+            // The offset-points served the graph-cut; meshing needs only the edge-points
+            // and their labels (about 110 of 170 bytes per edge-point freed).
+            drop(std::mem::take(&mut r.offsets));
             if let Some(p) = &cfg.edge_points {
                 write_edge_points(p, &r, vol, cfg.ascii)
                     .with_context(|| format!("--edge-points {}", p.display()))?;
@@ -94,14 +98,16 @@ fn run_job(
             ));
             if cfg.output.is_some() || cfg.labels.is_some() {
                 let mut labels = label_writer(cfg, vol)?;
-                let m = extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w)?;
-                finish(cfg, m, labels, driver)?;
+                let mut out = MeshOutput::create(cfg)?;
+                let m = extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, &mut out)?;
+                finish(cfg, m, out, labels, driver)?;
             }
         }
         Method::Iso => {
             let mut labels = label_writer(cfg, vol)?;
-            let m = extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w)?;
-            finish(cfg, m, labels, driver)?;
+            let mut out = MeshOutput::create(cfg)?;
+            let m = extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, &mut out)?;
+            finish(cfg, m, out, labels, driver)?;
         }
     }
     Ok(())
@@ -125,41 +131,86 @@ fn label_writer(cfg: &ExtractConfig, vol: &dyn Volume) -> Result<Option<NrrdBric
     ))
 }
 
-fn finish(
-    cfg: &ExtractConfig,
-    m: MeshResult,
-    labels: Option<NrrdBrickWriter>,
-    driver: &crate::pipeline::Driver,
-) -> Result<()> {
-    let names: Vec<String> = cfg.materials.iter().map(|m| m.name.clone()).collect();
-    if let Some((path, format)) = &cfg.output {
-        match format {
-            MeshFormat::Ply => {
+/// Where the mesh goes as it is welded: a PLY streams straight to its file; OBJ and STL
+/// (grouped by material pair, or one file per material) are written from the mesh in
+/// memory; with only --labels asked, nowhere.
+enum MeshOutput {
+    Ply(PlyWriter),
+    Memory(Mesh),
+    Nowhere,
+}
+
+impl MeshOutput {
+    fn create(cfg: &ExtractConfig) -> Result<MeshOutput> {
+        Ok(match &cfg.output {
+            Some((path, MeshFormat::Ply)) => {
                 let f = if cfg.ascii {
                     PlyFormat::Ascii
                 } else {
                     PlyFormat::BinaryLittleEndian
                 };
-                write_ply(path, &m.mesh, f)?;
+                MeshOutput::Ply(PlyWriter::create(path, f)?)
             }
-            MeshFormat::Obj => write_obj(path, &m.mesh, &names)?,
-            MeshFormat::Stl => {
-                write_stl(path, &m.mesh, &names)?;
-            }
+            Some(_) => MeshOutput::Memory(Mesh::default()),
+            None => MeshOutput::Nowhere,
+        })
+    }
+}
+
+impl MeshOut for MeshOutput {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
+        match self {
+            MeshOutput::Ply(w) => w.begin(vertices, faces),
+            MeshOutput::Memory(m) => m.begin(vertices, faces),
+            MeshOutput::Nowhere => Ok(()),
         }
+    }
+    fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        match self {
+            MeshOutput::Ply(w) => w.vertex(p),
+            MeshOutput::Memory(m) => m.vertex(p),
+            MeshOutput::Nowhere => Ok(()),
+        }
+    }
+    fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        match self {
+            MeshOutput::Ply(w) => w.face(t, front, back),
+            MeshOutput::Memory(m) => m.face(t, front, back),
+            MeshOutput::Nowhere => Ok(()),
+        }
+    }
+}
+
+fn finish(
+    cfg: &ExtractConfig,
+    m: MeshReport,
+    out: MeshOutput,
+    labels: Option<NrrdBrickWriter>,
+    driver: &crate::pipeline::Driver,
+) -> Result<()> {
+    let names: Vec<String> = cfg.materials.iter().map(|m| m.name.clone()).collect();
+    match (out, &cfg.output) {
+        (MeshOutput::Ply(w), _) => w.commit()?,
+        (MeshOutput::Memory(mesh), Some((path, MeshFormat::Obj))) => {
+            write_obj(path, &mesh, &names)?
+        }
+        (MeshOutput::Memory(mesh), Some((path, _))) => {
+            write_stl(path, &mesh, &names)?;
+        }
+        _ => {}
     }
     if let (Some(w), Some(p)) = (labels, &cfg.labels) {
         w.finish()
             .with_context(|| format!("--labels {}", p.display()))?;
     }
-    if m.report.faces == 0 {
+    if m.faces == 0 {
         eprintln!(
             "ctmesh: warning: the mesh is empty (no interface between the materials was found)"
         );
     }
     driver.progress().message(&format!(
-        "mesh: {} vertices, {} faces ({} grid points labelled by region, {} midpoint crossings, {} inconsistent crossings)",
-        m.report.vertices, m.report.faces, m.report.region_points, m.report.midpoint_fallbacks, m.report.inconsistent_crossings
+        "mesh: {} vertices, {} faces ({} grid points labelled by region, {} midpoint crossings, {} inconsistent crossings, {} pieces spilled to disk)",
+        m.vertices, m.faces, m.region_points, m.midpoint_fallbacks, m.inconsistent_crossings, m.spilled_pieces
     ));
     Ok(())
 }

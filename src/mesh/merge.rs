@@ -12,9 +12,10 @@
 //! Both orders are global, so the merged mesh (and every byte written from it) is the same
 //! whatever the brick shape and whatever order the pieces arrive in.
 //!
-//! Streaming: each piece lists its vertices in ascending key order and its polygons in
-//! ascending edge order, so a merge that spills may write every piece as two sorted runs
-//! and k-way merge them; [`Merger`] keeps them in memory and sorts once.
+//! Streaming ([`merge_slabs`]): keys and grid-edge ids grow with z, so the pieces of one
+//! layer of bricks (a slab) hold a contiguous run of vertices and of faces; a merge that
+//! spilled its pieces to disk reads them back slab by slab and writes the output as it
+//! goes, with two slabs in memory. [`Merger`] is the same merge over one slab in memory.
 //!
 //! Triangulation. A polygon is the quad of the four cell vertices around its edge,
 //! counter-clockwise seen from `front`, with at most one *face vertex* inserted between
@@ -76,117 +77,297 @@ impl Merger {
     }
 
     /// Welds, triangulates and maps to physical coordinates through `frame`.
-    pub fn finish(mut self, frame: &Frame) -> Result<Mesh, MeshError> {
-        // Keys are unique, so an unstable sort is deterministic.
-        self.vertices.sort_unstable_by_key(|v| v.0);
-        if let Some(w) = self.vertices.windows(2).find(|w| w[0].0 == w[1].0) {
-            return Err(MeshError::DuplicateKey { key: w[0].0 });
-        }
-        if self.vertices.len() as u64 > u32::MAX as u64 {
-            return Err(MeshError::TooManyVertices {
-                count: self.vertices.len() as u64,
-            });
-        }
-        self.quads.sort_unstable_by_key(|q| q.edge);
-        if let Some(w) = self.quads.windows(2).find(|w| w[0].edge == w[1].edge) {
-            return Err(MeshError::DuplicateFace { edge: w[0].edge });
-        }
-
-        let keys: Vec<u64> = self.vertices.iter().map(|v| v.0).collect();
-        let phys: Vec<[f64; 3]> = self
-            .vertices
-            .iter()
-            .map(|v| frame.to_physical(v.1))
-            .collect();
-        let index = |key: u64, edge: u64| -> Result<u32, MeshError> {
-            keys.binary_search(&key)
-                .map(|i| i as u32)
-                .map_err(|_| MeshError::MissingVertex { key, edge })
+    pub fn finish(self, frame: &Frame) -> Result<Mesh, MeshError> {
+        let piece = MeshPiece {
+            vertices: self.vertices,
+            quads: self.quads,
         };
-
-        let mut mesh = Mesh {
-            vertices: phys.iter().map(|p| p.map(|x| x as f32)).collect(),
-            faces: Vec::with_capacity(self.quads.len() * 2),
-            front: Vec::with_capacity(self.quads.len() * 2),
-            back: Vec::with_capacity(self.quads.len() * 2),
-        };
-        let mut poly: Vec<(u32, u64)> = Vec::with_capacity(8);
-        for q in &self.quads {
-            poly.clear();
-            // Positions of the face vertices in the polygon.
-            let mut at_split = [0usize; 4];
-            let mut splits = 0;
-            for i in 0..4 {
-                poly.push((index(q.cells[i], q.edge)?, q.cells[i]));
-                if q.splits[i] != NO_VERTEX {
-                    at_split[splits] = poly.len();
-                    splits += 1;
-                    poly.push((index(q.splits[i], q.edge)?, q.splits[i]));
-                }
-            }
-            let first_split = (splits > 0).then_some(at_split[0]);
-            let verts = &mesh.vertices;
-            let flat = |t: [u32; 3]| zero_area(t.map(|i| verts[i as usize]));
-            let mut tris = [[0u32; 3]; 6];
-            let n = poly.len();
-            match first_split {
-                None => {
-                    let v = [poly[0].0, poly[1].0, poly[2].0, poly[3].0];
-                    let d02 = dist2(phys[v[0] as usize], phys[v[2] as usize]);
-                    let d13 = dist2(phys[v[1] as usize], phys[v[3] as usize]);
-                    let mut cut02 = if d02 != d13 {
-                        d02 < d13
-                    } else {
-                        // The diagonal holding the smallest key.
-                        let k = (0..4).min_by_key(|&i| poly[i].1).unwrap_or(0);
-                        k % 2 == 0
-                    };
-                    let split = |cut02: bool| {
-                        if cut02 {
-                            [[v[0], v[1], v[2]], [v[0], v[2], v[3]]]
-                        } else {
-                            [[v[1], v[2], v[3]], [v[1], v[3], v[0]]]
-                        }
-                    };
-                    // Never a zero-area triangle where the other diagonal avoids it.
-                    if split(cut02).iter().any(|&t| flat(t))
-                        && !split(!cut02).iter().any(|&t| flat(t))
-                    {
-                        cut02 = !cut02;
-                    }
-                    tris[..2].copy_from_slice(&split(cut02));
-                }
-                Some(s) => {
-                    let fan = |s: usize, out: &mut [[u32; 3]]| {
-                        for i in 1..n - 1 {
-                            out[i - 1] = [poly[s].0, poly[(s + i) % n].0, poly[(s + i + 1) % n].0];
-                        }
-                    };
-                    fan(s, &mut tris);
-                    // Never a zero-area triangle where a fan from another face vertex avoids
-                    // it (fans from face vertices are the triangulations that keep every new
-                    // edge unique).
-                    if tris[..n - 2].iter().any(|&t| flat(t)) {
-                        let mut alt = [[0u32; 3]; 6];
-                        for &at in &at_split[1..splits] {
-                            fan(at, &mut alt);
-                            if !alt[..n - 2].iter().any(|&t| flat(t)) {
-                                tris = alt;
-                                break;
-                            }
-                        }
-                    }
-                }
-            }
-            let count = if first_split.is_none() { 2 } else { n - 2 };
-            for t in &tris[..count] {
-                mesh.faces.push(*t);
-                mesh.front.push(q.front);
-                mesh.back.push(q.back);
-            }
-        }
+        let totals = Totals::of(&piece);
+        let mut mesh = Mesh::default();
+        let mut whole = Some(piece);
+        let mut calls = 0;
+        merge_slabs(1, totals, frame, &mut mesh, |_| {
+            calls += 1;
+            Ok::<_, MeshError>(if calls == 1 {
+                // The vertex pass needs only the vertices; the face pass takes the piece.
+                let vertices = whole
+                    .as_ref()
+                    .map(|p| p.vertices.clone())
+                    .unwrap_or_default();
+                vec![MeshPiece {
+                    vertices,
+                    quads: Vec::new(),
+                }]
+            } else {
+                vec![whole.take().unwrap_or_default()]
+            })
+        })?;
         Ok(mesh)
     }
+}
+
+/// Where a merged mesh goes, vertex by vertex and then face by face (a file written as
+/// it streams, or a [`Mesh`] in memory).
+pub trait MeshOut {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError>;
+    fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError>;
+    fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError>;
+}
+
+impl MeshOut for Mesh {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
+        self.vertices.reserve(vertices as usize);
+        self.faces.reserve(faces as usize);
+        self.front.reserve(faces as usize);
+        self.back.reserve(faces as usize);
+        Ok(())
+    }
+    fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.vertices.push(p);
+        Ok(())
+    }
+    fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        self.faces.push(t);
+        self.front.push(front);
+        self.back.push(back);
+        Ok(())
+    }
+}
+
+/// The vertex and triangle counts of pieces, known before they are merged (a PLY header
+/// comes first).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Totals {
+    pub vertices: u64,
+    pub triangles: u64,
+}
+
+impl Totals {
+    pub fn of(p: &MeshPiece) -> Totals {
+        Totals {
+            vertices: p.vertices.len() as u64,
+            triangles: p
+                .quads
+                .iter()
+                .map(|q| 2 + q.splits.iter().filter(|&&s| s != NO_VERTEX).count() as u64)
+                .sum(),
+        }
+    }
+}
+
+impl std::ops::AddAssign for Totals {
+    fn add_assign(&mut self, o: Totals) {
+        self.vertices += o.vertices;
+        self.triangles += o.triangles;
+    }
+}
+
+/// One slab's vertices, ascending key, with the global index of the first.
+#[derive(Default)]
+struct SlabVertices {
+    base: u64,
+    keys: Vec<u64>,
+    phys: Vec<[f64; 3]>,
+    written: Vec<[f32; 3]>,
+}
+
+impl SlabVertices {
+    fn of(pieces: &mut [MeshPiece], base: u64, frame: &Frame) -> Result<SlabVertices, MeshError> {
+        let mut v: Vec<(u64, [f64; 3])> = pieces
+            .iter_mut()
+            .flat_map(|p| std::mem::take(&mut p.vertices))
+            .collect();
+        // Keys are unique, so an unstable sort is deterministic.
+        v.sort_unstable_by_key(|v| v.0);
+        if let Some(w) = v.windows(2).find(|w| w[0].0 == w[1].0) {
+            return Err(MeshError::DuplicateKey { key: w[0].0 });
+        }
+        let phys: Vec<[f64; 3]> = v.iter().map(|v| frame.to_physical(v.1)).collect();
+        Ok(SlabVertices {
+            base,
+            keys: v.iter().map(|v| v.0).collect(),
+            written: phys.iter().map(|p| p.map(|x| x as f32)).collect(),
+            phys,
+        })
+    }
+
+    fn find(&self, key: u64) -> Option<usize> {
+        self.keys.binary_search(&key).ok()
+    }
+}
+
+/// Welds pieces slab by slab into `out` (STYLE.md 7: count → prefix → fill). Slab `s`
+/// holds the pieces of the bricks of the `s`-th layer of bricks in z; `load(s)` gives
+/// them (from memory or from disk) and is called twice per slab, once for the vertices
+/// and once for the faces. Every key of slab `s` is smaller than every key of slab `s + 1`,
+/// and a polygon of slab `s` refers only to vertices of slabs `s − 1` and `s` (the cells
+/// around a grid edge lie at or below it), so two slabs are in memory at a time and the
+/// bytes are those of one merge of everything: vertex `i` is the `i`-th smallest key,
+/// faces follow the grid-edge ids.
+pub fn merge_slabs<E: From<MeshError>>(
+    slabs: usize,
+    totals: Totals,
+    frame: &Frame,
+    out: &mut dyn MeshOut,
+    mut load: impl FnMut(usize) -> Result<Vec<MeshPiece>, E>,
+) -> Result<(), E> {
+    if totals.vertices > u32::MAX as u64 {
+        return Err(MeshError::TooManyVertices {
+            count: totals.vertices,
+        }
+        .into());
+    }
+    out.begin(totals.vertices, totals.triangles)?;
+    // Vertices.
+    let mut bases = Vec::with_capacity(slabs + 1);
+    let mut base = 0u64;
+    let mut last_key = None;
+    for s in 0..slabs {
+        let mut pieces = load(s)?;
+        let v = SlabVertices::of(&mut pieces, base, frame)?;
+        if let (Some(k), Some(&first)) = (last_key, v.keys.first())
+            && first <= k
+        {
+            return Err(MeshError::DuplicateKey { key: first }.into());
+        }
+        last_key = v.keys.last().copied().or(last_key);
+        for p in &v.written {
+            out.vertex(*p)?;
+        }
+        bases.push(base);
+        base += v.keys.len() as u64;
+    }
+    if base != totals.vertices {
+        return Err(MeshError::Count {
+            what: "vertices",
+            expected: totals.vertices,
+            found: base,
+        }
+        .into());
+    }
+    // Faces.
+    let mut prev = SlabVertices::default();
+    let mut last_edge = None;
+    let mut faces = 0u64;
+    let mut tris = Vec::with_capacity(6);
+    for (s, &base) in bases.iter().enumerate() {
+        let mut pieces = load(s)?;
+        let cur = SlabVertices::of(&mut pieces, base, frame)?;
+        let mut quads: Vec<Quad> = pieces
+            .iter_mut()
+            .flat_map(|p| std::mem::take(&mut p.quads))
+            .collect();
+        quads.sort_unstable_by_key(|q| q.edge);
+        for q in &quads {
+            if last_edge.is_some_and(|e| e >= q.edge) {
+                return Err(MeshError::DuplicateFace { edge: q.edge }.into());
+            }
+            last_edge = Some(q.edge);
+            let lookup = |key: u64| -> Option<VertexAt> {
+                let (slab, i) = match cur.find(key) {
+                    Some(i) => (&cur, i),
+                    None => (&prev, prev.find(key)?),
+                };
+                Some(((slab.base + i as u64) as u32, slab.phys[i], slab.written[i]))
+            };
+            tris.clear();
+            triangulate(q, &lookup, &mut tris)?;
+            for &t in &tris {
+                out.face(t, q.front, q.back)?;
+            }
+            faces += tris.len() as u64;
+        }
+        prev = cur;
+    }
+    if faces != totals.triangles {
+        return Err(MeshError::Count {
+            what: "triangles",
+            expected: totals.triangles,
+            found: faces,
+        }
+        .into());
+    }
+    Ok(())
+}
+
+/// A vertex as the triangulation sees it: global index, physical position, position as
+/// written.
+type VertexAt = (u32, [f64; 3], [f32; 3]);
+
+/// The triangles of one polygon (see the module doc), as global vertex indices.
+/// `lookup(key)` gives a vertex's index, physical position and position as written.
+fn triangulate(
+    q: &Quad,
+    lookup: &dyn Fn(u64) -> Option<VertexAt>,
+    tris: &mut Vec<[u32; 3]>,
+) -> Result<(), MeshError> {
+    // (index, key, physical, written) around the polygon.
+    let mut poly: Vec<(u32, u64, [f64; 3], [f32; 3])> = Vec::with_capacity(8);
+    let at = |key: u64, poly: &mut Vec<_>| -> Result<(), MeshError> {
+        let (i, p, w) = lookup(key).ok_or(MeshError::MissingVertex { key, edge: q.edge })?;
+        poly.push((i, key, p, w));
+        Ok(())
+    };
+    // Positions of the face vertices in the polygon.
+    let mut at_split = [0usize; 4];
+    let mut splits = 0;
+    for i in 0..4 {
+        at(q.cells[i], &mut poly)?;
+        if q.splits[i] != NO_VERTEX {
+            at_split[splits] = poly.len();
+            splits += 1;
+            at(q.splits[i], &mut poly)?;
+        }
+    }
+    let flat = |t: [usize; 3]| zero_area(t.map(|k| poly[k].3));
+    let n = poly.len();
+    if splits == 0 {
+        let d02 = dist2(poly[0].2, poly[2].2);
+        let d13 = dist2(poly[1].2, poly[3].2);
+        let mut cut02 = if d02 != d13 {
+            d02 < d13
+        } else {
+            // The diagonal holding the smallest key.
+            let k = (0..4).min_by_key(|&i| poly[i].1).unwrap_or(0);
+            k % 2 == 0
+        };
+        let split = |cut02: bool| {
+            if cut02 {
+                [[0, 1, 2], [0, 2, 3]]
+            } else {
+                [[1, 2, 3], [1, 3, 0]]
+            }
+        };
+        // Never a zero-area triangle where the other diagonal avoids it.
+        if split(cut02).iter().any(|&t| flat(t)) && !split(!cut02).iter().any(|&t| flat(t)) {
+            cut02 = !cut02;
+        }
+        for t in split(cut02) {
+            tris.push(t.map(|k| poly[k].0));
+        }
+    } else {
+        let fan = |s: usize| -> Vec<[usize; 3]> {
+            (1..n - 1)
+                .map(|i| [s, (s + i) % n, (s + i + 1) % n])
+                .collect()
+        };
+        let mut best = fan(at_split[0]);
+        // Never a zero-area triangle where a fan from another face vertex avoids it (fans
+        // from face vertices are the triangulations that keep every new edge unique).
+        if best.iter().any(|&t| flat(t)) {
+            for &s in &at_split[1..splits] {
+                let alt = fan(s);
+                if !alt.iter().any(|&t| flat(t)) {
+                    best = alt;
+                    break;
+                }
+            }
+        }
+        for t in best {
+            tris.push(t.map(|k| poly[k].0));
+        }
+    }
+    Ok(())
 }
 
 /// Welds `pieces` into one mesh (see the module doc for the orders).

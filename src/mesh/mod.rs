@@ -28,9 +28,9 @@ pub mod stl;
 use std::path::PathBuf;
 
 pub use check::{MaterialCheck, MeshCheck, SurfaceCheck, check, check_surface};
-pub use merge::{Merger, MeshPiece, NO_VERTEX, Quad, merge};
+pub use merge::{Merger, MeshOut, MeshPiece, NO_VERTEX, Quad, Totals, merge, merge_slabs};
 pub use obj::write_obj;
-pub use ply::{PlyFormat, read_ply, write_ply, write_ply_to};
+pub use ply::{PlyFormat, PlyStream, PlyWriter, read_ply, write_ply, write_ply_to};
 pub use stl::{stl_paths, write_stl};
 
 /// A multi-material triangle mesh. `faces[i]` separates `back[i]` (behind its normal) from
@@ -116,6 +116,12 @@ pub enum MeshError {
         "mesh merge: the face of grid edge {edge} refers to vertex key {key}, which no piece emitted"
     )]
     MissingVertex { key: u64, edge: u64 },
+    #[error("mesh merge: the pieces hold {found} {what}, their counts said {expected}")]
+    Count {
+        what: &'static str,
+        expected: u64,
+        found: u64,
+    },
     #[error("mesh merge: {count} vertices do not fit the 32-bit vertex indices of the output")]
     TooManyVertices { count: u64 },
     #[error("{path}: material {material} has a face but no name (names given: {given})")]

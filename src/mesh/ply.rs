@@ -21,7 +21,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use super::{Mesh, MeshError};
+use super::{Mesh, MeshError, MeshOut};
 use crate::fsutil::AtomicFile;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -33,69 +33,170 @@ pub enum PlyFormat {
 
 /// Writes `mesh` to `path` (atomically: temporary name, renamed when complete).
 pub fn write_ply(path: &Path, mesh: &Mesh, format: PlyFormat) -> Result<(), MeshError> {
-    let io = MeshError::io(path);
-    let mut f = AtomicFile::create(path).map_err(MeshError::io(path))?;
-    write_ply_to(&mut f, mesh, format).map_err(MeshError::io(path))?;
-    f.commit().map_err(io)
+    let mut w = PlyWriter::create(path, format)?;
+    send(mesh, &mut w)?;
+    w.commit()
 }
 
 /// Writes `mesh` as PLY to any writer.
 pub fn write_ply_to(w: &mut dyn Write, mesh: &Mesh, format: PlyFormat) -> std::io::Result<()> {
-    let fmt = match format {
-        PlyFormat::BinaryLittleEndian => "binary_little_endian",
-        PlyFormat::Ascii => "ascii",
-    };
-    write!(
-        w,
-        "ply\nformat {fmt} 1.0\nelement vertex {}\nproperty float x\nproperty float y\n\
-         property float z\nelement face {}\nproperty list uchar uint vertex_indices\n\
-         property uchar material_front\nproperty uchar material_back\nend_header\n",
-        mesh.vertices.len(),
-        mesh.faces.len()
-    )?;
-    match format {
-        PlyFormat::BinaryLittleEndian => {
-            let mut buf = Vec::with_capacity(1 << 16);
-            for v in &mesh.vertices {
-                for c in v {
-                    buf.extend_from_slice(&c.to_le_bytes());
-                }
-                flush_if_full(w, &mut buf)?;
-            }
-            for (i, f) in mesh.faces.iter().enumerate() {
-                buf.push(3);
-                for c in f {
-                    buf.extend_from_slice(&c.to_le_bytes());
-                }
-                buf.push(mesh.front[i]);
-                buf.push(mesh.back[i]);
-                flush_if_full(w, &mut buf)?;
-            }
-            w.write_all(&buf)?;
-        }
-        PlyFormat::Ascii => {
-            // `{}` prints the shortest text that reads back to the same f32.
-            for v in &mesh.vertices {
-                writeln!(w, "{} {} {}", v[0], v[1], v[2])?;
-            }
-            for (i, f) in mesh.faces.iter().enumerate() {
-                writeln!(
-                    w,
-                    "3 {} {} {} {} {}",
-                    f[0], f[1], f[2], mesh.front[i], mesh.back[i]
-                )?;
-            }
-        }
+    let mut s = PlyStream::new(w, format);
+    send(mesh, &mut s).map_err(|e| match e {
+        MeshError::Io { source, .. } => source,
+        e => std::io::Error::other(e.to_string()),
+    })?;
+    s.flush()
+}
+
+fn send(mesh: &Mesh, out: &mut dyn MeshOut) -> Result<(), MeshError> {
+    out.begin(mesh.vertices.len() as u64, mesh.faces.len() as u64)?;
+    for v in &mesh.vertices {
+        out.vertex(*v)?;
+    }
+    for (i, f) in mesh.faces.iter().enumerate() {
+        out.face(*f, mesh.front[i], mesh.back[i])?;
     }
     Ok(())
 }
 
-fn flush_if_full(w: &mut dyn Write, buf: &mut Vec<u8>) -> std::io::Result<()> {
-    if buf.len() >= (1 << 16) - 64 {
-        w.write_all(buf)?;
-        buf.clear();
+/// A PLY written as the mesh streams by ([`MeshOut`]): the header from the counts, then
+/// each vertex and face as it comes.
+pub struct PlyStream<W: Write> {
+    w: W,
+    format: PlyFormat,
+    buf: Vec<u8>,
+}
+
+impl<W: Write> PlyStream<W> {
+    pub fn new(w: W, format: PlyFormat) -> PlyStream<W> {
+        PlyStream {
+            w,
+            format,
+            buf: Vec::with_capacity(1 << 16),
+        }
     }
-    Ok(())
+
+    fn io(&mut self) -> std::io::Result<()> {
+        if self.buf.len() >= (1 << 16) - 64 {
+            self.w.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
+    }
+
+    /// Writes out what is buffered.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.w.write_all(&self.buf)?;
+        self.buf.clear();
+        self.w.flush()
+    }
+
+    pub fn get_ref(&self) -> &W {
+        &self.w
+    }
+
+    fn into_inner(mut self) -> std::io::Result<W> {
+        self.flush()?;
+        Ok(self.w)
+    }
+}
+
+fn stream_error(e: std::io::Error) -> MeshError {
+    MeshError::Io {
+        path: Default::default(),
+        source: e,
+    }
+}
+
+impl<W: Write> MeshOut for PlyStream<W> {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
+        let fmt = match self.format {
+            PlyFormat::BinaryLittleEndian => "binary_little_endian",
+            PlyFormat::Ascii => "ascii",
+        };
+        write!(
+            self.buf,
+            "ply\nformat {fmt} 1.0\nelement vertex {vertices}\nproperty float x\nproperty float y\n\
+             property float z\nelement face {faces}\nproperty list uchar uint vertex_indices\n\
+             property uchar material_front\nproperty uchar material_back\nend_header\n"
+        )
+        .map_err(stream_error)
+    }
+
+    fn vertex(&mut self, v: [f32; 3]) -> Result<(), MeshError> {
+        match self.format {
+            PlyFormat::BinaryLittleEndian => {
+                for c in v {
+                    self.buf.extend_from_slice(&c.to_le_bytes());
+                }
+            }
+            // `{}` prints the shortest text that reads back to the same f32.
+            PlyFormat::Ascii => {
+                writeln!(self.buf, "{} {} {}", v[0], v[1], v[2]).map_err(stream_error)?
+            }
+        }
+        self.io().map_err(stream_error)
+    }
+
+    fn face(&mut self, f: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        match self.format {
+            PlyFormat::BinaryLittleEndian => {
+                self.buf.push(3);
+                for c in f {
+                    self.buf.extend_from_slice(&c.to_le_bytes());
+                }
+                self.buf.push(front);
+                self.buf.push(back);
+            }
+            PlyFormat::Ascii => writeln!(self.buf, "3 {} {} {} {front} {back}", f[0], f[1], f[2])
+                .map_err(stream_error)?,
+        }
+        self.io().map_err(stream_error)
+    }
+}
+
+/// A PLY file written as the mesh streams by, renamed into place by [`PlyWriter::commit`].
+pub struct PlyWriter {
+    path: std::path::PathBuf,
+    s: PlyStream<AtomicFile>,
+}
+
+impl PlyWriter {
+    pub fn create(path: &Path, format: PlyFormat) -> Result<PlyWriter, MeshError> {
+        let f = AtomicFile::create(path).map_err(MeshError::io(path))?;
+        Ok(PlyWriter {
+            path: path.to_path_buf(),
+            s: PlyStream::new(f, format),
+        })
+    }
+
+    pub fn commit(self) -> Result<(), MeshError> {
+        let io = MeshError::io(&self.path);
+        let f = self.s.into_inner().map_err(MeshError::io(&self.path))?;
+        f.commit().map_err(io)
+    }
+
+    fn named(&self, e: MeshError) -> MeshError {
+        match e {
+            MeshError::Io { source, .. } => MeshError::Io {
+                path: self.path.clone(),
+                source,
+            },
+            e => e,
+        }
+    }
+}
+
+impl MeshOut for PlyWriter {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
+        self.s.begin(vertices, faces).map_err(|e| self.named(e))
+    }
+    fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.s.vertex(p).map_err(|e| self.named(e))
+    }
+    fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        self.s.face(t, front, back).map_err(|e| self.named(e))
+    }
 }
 
 /// The text of a PLY header and the offset of the body after its `end_header` line.

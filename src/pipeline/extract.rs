@@ -16,8 +16,7 @@
 use crate::config::ExtractConfig;
 use crate::grid::{Brick, BrickGrid, Extent, global_coord, global_index};
 use crate::materials::min_contrast;
-use crate::mesh::merge::Merger;
-use crate::mesh::{Frame, Mesh, MeshError};
+use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Quad, Totals, merge_slabs};
 use crate::pipeline::job::{JobError, WorkDir};
 use crate::pipeline::{BrickData, Driver, Halt, UnitStore};
 use crate::stage::contour::{
@@ -450,6 +449,8 @@ pub struct MeshReport {
     pub inconsistent_crossings: u64,
     pub clamped_vertices: u64,
     pub face_vertices: u64,
+    /// Mesh pieces that went to the work folder to keep within the memory limit.
+    pub spilled_pieces: u64,
 }
 
 /// A finished mesh and, if asked, the label volume was written.
@@ -544,10 +545,13 @@ pub fn mesh_edges(
     res: &EdgeResult,
     labels_out: Option<&mut NrrdBrickWriter>,
 ) -> Result<MeshResult, ExtractError> {
-    mesh_edges_in(cfg, volume, driver, res, labels_out, None)
+    let mut mesh = Mesh::default();
+    let report = mesh_edges_in(cfg, volume, driver, res, labels_out, None, &mut mesh)?;
+    Ok(MeshResult { mesh, report })
 }
 
-/// [`mesh_edges`] in a job's work folder (see [`edges_and_labels_in`]).
+/// [`mesh_edges`] in a job's work folder (see [`edges_and_labels_in`]), the mesh streamed
+/// into `out`; pieces beyond a quarter of the memory limit spill to the work folder.
 pub fn mesh_edges_in(
     cfg: &ExtractConfig,
     volume: &dyn Volume,
@@ -555,7 +559,8 @@ pub fn mesh_edges_in(
     res: &EdgeResult,
     labels_out: Option<&mut NrrdBrickWriter>,
     work: Option<&WorkDir>,
-) -> Result<MeshResult, ExtractError> {
+    out: &mut dyn MeshOut,
+) -> Result<MeshReport, ExtractError> {
     let info = volume.info().clone();
     let dims = info.dims;
     let n = cfg.materials.len();
@@ -594,7 +599,7 @@ pub fn mesh_edges_in(
 
     // Phase 4: contour every brick.
     let cparams = ContourParams::default();
-    let mut sink = MeshSink::new(labels_out);
+    let mut sink = MeshSink::new(labels_out, &grid, piece_budget(cfg), work);
     driver.run_ordered_saved(
         "contour",
         "bricks",
@@ -648,31 +653,141 @@ pub fn mesh_edges_in(
             )?;
             Ok((core_final, out))
         },
-        |seq, (core_final, out)| sink.take(&grid.brick(seq).core, &core_final, out),
+        |seq, (core_final, piece)| sink.take(seq, &grid.brick(seq).core, &core_final, piece),
     )?;
     drop(regions);
-    sink.finish(&info, report)
+    sink.finish(&info, report, out)
+}
+
+/// The bytes of mesh pieces held in memory: a quarter of the memory limit.
+fn piece_budget(cfg: &ExtractConfig) -> u64 {
+    cfg.run.memory_limit / 4
+}
+
+/// Mesh pieces by brick, held in memory while they fit `budget` bytes and spilled to the
+/// work folder beyond it (issue 6), then welded slab by slab into the output
+/// ([`crate::mesh::merge_slabs`]): the mesh never has to be in memory whole.
+pub struct PieceStore<'a> {
+    /// Bricks per slab (one layer of bricks in z).
+    per_slab: u64,
+    slabs: Vec<Vec<Slot>>,
+    budget: u64,
+    in_memory: u64,
+    work: Option<&'a WorkDir>,
+    spill: Option<UnitStore>,
+    totals: Totals,
+    /// Pieces written to the work folder.
+    pub spilled: u64,
+}
+
+enum Slot {
+    Memory(MeshPiece),
+    Disk(u64),
+}
+
+fn piece_bytes(p: &MeshPiece) -> u64 {
+    (p.vertices.len() * std::mem::size_of::<(u64, [f64; 3])>()
+        + p.quads.len() * std::mem::size_of::<Quad>()) as u64
+}
+
+impl<'a> PieceStore<'a> {
+    pub fn new(grid: &BrickGrid, budget: u64, work: Option<&'a WorkDir>) -> PieceStore<'a> {
+        PieceStore {
+            per_slab: grid.counts[0] * grid.counts[1],
+            slabs: (0..grid.counts[2]).map(|_| Vec::new()).collect(),
+            budget,
+            in_memory: 0,
+            work,
+            spill: None,
+            totals: Totals::default(),
+            spilled: 0,
+        }
+    }
+
+    /// Takes the piece of brick `index`; pieces come in brick order.
+    pub fn push(&mut self, index: u64, piece: MeshPiece) -> Result<(), ExtractError> {
+        self.totals += Totals::of(&piece);
+        let bytes = piece_bytes(&piece);
+        let slot = match self.work {
+            Some(w) if self.in_memory + bytes > self.budget => {
+                if self.spill.is_none() {
+                    self.spill = Some(w.spill("pieces")?);
+                }
+                if let Some(s) = &self.spill {
+                    s.save(index, &piece).map_err(Halt::from)?;
+                }
+                self.spilled += 1;
+                Slot::Disk(index)
+            }
+            _ => {
+                self.in_memory += bytes;
+                Slot::Memory(piece)
+            }
+        };
+        self.slabs[(index / self.per_slab) as usize].push(slot);
+        Ok(())
+    }
+
+    /// Welds everything into `out`.
+    pub fn finish(mut self, frame: &Frame, out: &mut dyn MeshOut) -> Result<(), ExtractError> {
+        let mut calls = vec![0u8; self.slabs.len()];
+        let spill = self.spill.take();
+        let slabs = &mut self.slabs;
+        merge_slabs(slabs.len(), self.totals, frame, out, |s| {
+            calls[s] += 1;
+            let first = calls[s] == 1;
+            let mut pieces = Vec::with_capacity(slabs[s].len());
+            for slot in slabs[s].iter_mut() {
+                pieces.push(match slot {
+                    // The vertex pass needs only the vertices; the face pass takes the piece.
+                    Slot::Memory(p) if first => MeshPiece {
+                        vertices: p.vertices.clone(),
+                        quads: Vec::new(),
+                    },
+                    Slot::Memory(p) => std::mem::take(p),
+                    Slot::Disk(i) => match spill.as_ref().and_then(|st| st.load(*i)) {
+                        Some(Ok(p)) => p,
+                        Some(Err(e)) => return Err(ExtractError::Halt(Halt::Checkpoint(e))),
+                        None => {
+                            return Err(ExtractError::Mesh(MeshError::Count {
+                                what: "spilled pieces",
+                                expected: 1,
+                                found: 0,
+                            }));
+                        }
+                    },
+                });
+            }
+            Ok(pieces)
+        })
+    }
 }
 
 /// Where contoured bricks go, in brick order: the label volume (if asked), the
-/// contouring counts and the seam merge.
+/// contouring counts and the pieces of the mesh.
 struct MeshSink<'w> {
     labels_out: Option<&'w mut NrrdBrickWriter>,
-    merger: Merger,
+    pieces: PieceStore<'w>,
     stats: ContourStats,
 }
 
 impl<'w> MeshSink<'w> {
-    fn new(labels_out: Option<&'w mut NrrdBrickWriter>) -> Self {
+    fn new(
+        labels_out: Option<&'w mut NrrdBrickWriter>,
+        grid: &BrickGrid,
+        budget: u64,
+        work: Option<&'w WorkDir>,
+    ) -> Self {
         MeshSink {
             labels_out,
-            merger: Merger::new(),
+            pieces: PieceStore::new(grid, budget, work),
             stats: ContourStats::default(),
         }
     }
 
     fn take(
         &mut self,
+        brick: u64,
         core: &Extent,
         labels: &[u8],
         out: contour::ContourOutput,
@@ -682,19 +797,24 @@ impl<'w> MeshSink<'w> {
                 .map_err(ExtractError::LabelVolume)?;
         }
         self.stats += out.stats;
-        self.merger.push(out.piece);
-        Ok(())
+        self.pieces.push(brick, out.piece)
     }
 
-    fn finish(self, info: &VolumeInfo, mut report: MeshReport) -> Result<MeshResult, ExtractError> {
-        let mesh = self.merger.finish(&Frame::of(info))?;
-        report.vertices = mesh.vertices.len() as u64;
-        report.faces = mesh.faces.len() as u64;
+    fn finish(
+        self,
+        info: &VolumeInfo,
+        mut report: MeshReport,
+        out: &mut dyn MeshOut,
+    ) -> Result<MeshReport, ExtractError> {
+        report.vertices = self.pieces.totals.vertices;
+        report.faces = self.pieces.totals.triangles;
+        report.spilled_pieces = self.pieces.spilled;
         report.midpoint_fallbacks = self.stats.midpoint_fallbacks;
         report.inconsistent_crossings = self.stats.inconsistent_crossings;
         report.clamped_vertices = self.stats.clamped_vertices;
         report.face_vertices = self.stats.face_vertices;
-        Ok(MeshResult { mesh, report })
+        self.pieces.finish(&Frame::of(info), out)?;
+        Ok(report)
     }
 }
 
@@ -705,22 +825,25 @@ pub fn mesh_iso(
     driver: &Driver,
     labels_out: Option<&mut NrrdBrickWriter>,
 ) -> Result<MeshResult, ExtractError> {
-    mesh_iso_in(cfg, volume, driver, labels_out, None)
+    let mut mesh = Mesh::default();
+    let report = mesh_iso_in(cfg, volume, driver, labels_out, None, &mut mesh)?;
+    Ok(MeshResult { mesh, report })
 }
 
-/// [`mesh_iso`] in a job's work folder.
+/// [`mesh_iso`] in a job's work folder, streamed into `out`.
 pub fn mesh_iso_in(
     cfg: &ExtractConfig,
     volume: &dyn Volume,
     driver: &Driver,
     labels_out: Option<&mut NrrdBrickWriter>,
     work: Option<&WorkDir>,
-) -> Result<MeshResult, ExtractError> {
+    out: &mut dyn MeshOut,
+) -> Result<MeshReport, ExtractError> {
     let info = volume.info().clone();
     let dims = info.dims;
     let grid = BrickGrid::new(dims, cfg.run.brick, [contour::LABEL_HALO + iso::HALO; 3]);
     let cparams = ContourParams::default();
-    let mut sink = MeshSink::new(labels_out);
+    let mut sink = MeshSink::new(labels_out, &grid, piece_budget(cfg), work);
     driver.map_bricks_saved(
         "contour",
         volume,
@@ -740,7 +863,7 @@ pub fn mesh_iso_in(
                 contour::contour_brick(&b.brick.core, dims, &labels, &field, &cparams, scratch)?;
             Ok::<_, ExtractError>((core_final, out))
         },
-        |brick, (core_final, out)| sink.take(&brick.core, &core_final, out),
+        |brick, (core_final, piece)| sink.take(brick.index, &brick.core, &core_final, piece),
     )?;
-    sink.finish(&info, MeshReport::default())
+    sink.finish(&info, MeshReport::default(), out)
 }

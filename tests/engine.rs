@@ -1,9 +1,10 @@
-//! Resumable jobs (issue 6): `ctmesh extract --work-dir DIR` killed with SIGKILL at several
+//! The out-of-core engine (issue 6). Resumable jobs: `ctmesh extract --work-dir DIR` killed with SIGKILL at several
 //! points (early, during the graph-cut, during meshing) and resumed gives the same bytes as
 //! an uninterrupted run; finished units are not redone; a resume with other parameters or
 //! another input is refused; a corrupt or truncated checkpoint is detected and redone;
 //! Ctrl-C stops cleanly and leaves a resumable job; without `--work-dir` the temporary
-//! folder is removed.
+//! folder is removed. Memory: mesh pieces beyond their share of `--memory-limit` spill to
+//! the work folder and are welded slab by slab into the same bytes.
 
 mod common;
 
@@ -354,4 +355,52 @@ fn without_a_work_dir_the_temporary_one_is_removed() {
     assert_eq!(o.status.code(), Some(0));
     let left: Vec<_> = std::fs::read_dir(&tmp).unwrap().collect();
     assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn mesh_pieces_spilled_to_disk_weld_into_the_same_bytes() {
+    use clap::Parser;
+    use ctmesh::cli::{Cli, Command as Cmd};
+    use ctmesh::config::ExtractConfig;
+    use ctmesh::mesh::{PlyFormat, PlyStream, write_ply_to};
+    use ctmesh::pipeline::extract::{edges_and_labels, mesh_edges, mesh_edges_in};
+    use ctmesh::pipeline::job::WorkDir;
+    use ctmesh::pipeline::{Driver, Progress};
+
+    let case = phantom("three", Some([40, 36, 34]), None, None);
+    let mut args: Vec<String> = vec![
+        "ctmesh".into(),
+        "extract".into(),
+        case.volume.display().to_string(),
+    ];
+    args.extend(case.flags.iter().cloned());
+    args.extend(["-o".into(), case.path("m.ply").display().to_string()]);
+    args.extend(["--brick".into(), "8,16,12".into()]);
+    let Cmd::Extract(a) = Cli::try_parse_from(args).unwrap().command else {
+        unreachable!()
+    };
+    let mut cfg = ExtractConfig::from_args(&a).unwrap();
+    let vol = ctmesh::volume::open(&cfg.input, &cfg.open).unwrap();
+    let driver = Driver::new(2, Progress::quiet()).unwrap();
+    let r = edges_and_labels(&cfg, &vol, &driver).unwrap();
+
+    let whole = mesh_edges(&cfg, &vol, &driver, &r, None).unwrap();
+    let mut expected = Vec::new();
+    write_ply_to(&mut expected, &whole.mesh, PlyFormat::BinaryLittleEndian).unwrap();
+    assert!(whole.report.faces > 1000);
+
+    // A limit so small that every piece goes to disk.
+    cfg.run.memory_limit = 64;
+    let work = WorkDir::temporary().unwrap();
+    let mut streamed = PlyStream::new(Vec::new(), PlyFormat::BinaryLittleEndian);
+    let report = mesh_edges_in(&cfg, &vol, &driver, &r, None, Some(&work), &mut streamed).unwrap();
+    streamed.flush().unwrap();
+    let pieces = units(work.root(), "pieces").len() as u64;
+    assert_eq!(report.spilled_pieces, pieces);
+    // Every piece that holds anything went to disk (empty ones take no memory).
+    assert!(
+        pieces >= 15 && pieces <= 45,
+        "{pieces} of 45 pieces spilled"
+    );
+    assert!(streamed.get_ref() == &expected, "spilled merge differs");
 }
