@@ -398,9 +398,6 @@ fn mesh_pieces_spilled_to_disk_weld_into_the_same_bytes() {
     let pieces = units(work.root(), "pieces").len() as u64;
     assert_eq!(report.spilled_pieces, pieces);
     // Every piece that holds anything went to disk (empty ones take no memory).
-    assert!(
-        pieces >= 15 && pieces <= 45,
-        "{pieces} of 45 pieces spilled"
-    );
+    assert!((15..=45).contains(&pieces), "{pieces} of 45 pieces spilled");
     assert!(streamed.get_ref() == &expected, "spilled merge differs");
 }
