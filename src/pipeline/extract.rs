@@ -59,6 +59,10 @@ pub enum ExtractError {
     Job(#[from] JobError),
 }
 
+/// Peak bytes per kept edge-point of the global structures of phases 1–2 (points,
+/// offset-points, graph, energy, α-expansion), measured on the `part` phantom.
+pub const GRAPH_BYTES_PER_POINT: u64 = 240;
+
 /// The checkpoint units of `stage` when the job keeps them.
 fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, ExtractError> {
     Ok(match work {
@@ -258,6 +262,17 @@ pub fn edges_and_labels_in(
         by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
     }
     report.kept = points.len() as u64;
+    // The edge-point graph is a global structure held in memory (it is not spilled): say so
+    // when it will not fit the memory limit's share for global structures.
+    let graph_bytes = report.kept * GRAPH_BYTES_PER_POINT;
+    if graph_bytes > cfg.run.memory_limit - cfg.run.brick_budget() {
+        driver.progress().message(&format!(
+            "warning: the edge-point graph ({} points, about {:.1} GiB) exceeds the memory limit's share for global structures ({:.1} GiB); it is held in memory",
+            report.kept,
+            graph_bytes as f64 / (1u64 << 30) as f64,
+            (cfg.run.memory_limit - cfg.run.brick_budget()) as f64 / (1u64 << 30) as f64
+        ));
+    }
 
     // Phase 2: offset-points, read from the unsmoothed data, whose blur is the field's
     // less the pre-smoothing.
