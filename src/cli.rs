@@ -28,6 +28,10 @@ pub enum Command {
     Extract(ExtractArgs),
     /// Make a phantom and run the whole job on it.
     Demo(DemoArgs),
+    /// One slice as a PNG: CT values, edge-points and the extracted interfaces crossing it.
+    Slice(SliceArgs),
+    /// A multi-material mesh as a PNG, by a software rasterizer (no GPU, no display).
+    Render(RenderArgs),
 }
 
 /// How to read the input: its path, and for headerless raw files their description.
@@ -82,6 +86,8 @@ pub struct InfoArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub pictures: HistogramArgs,
 }
 
 #[derive(Debug, Args)]
@@ -218,6 +224,135 @@ pub struct ExtractArgs {
     /// Steps of the offset-point descent at most (each d/2).
     #[arg(long, default_value_t = crate::stage::offsets::DEFAULT_MAX_STEPS)]
     pub max_steps: u32,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// Materials as `-m` flags or a TOML file, in the same forms as `extract`'s.
+#[derive(Debug, Args, Clone)]
+pub struct MaterialArgs {
+    /// A material as NAME=VALUE+-TOL (or NAME=VALUE±TOL) in raw CT values; repeat it, one
+    /// per material, numbered 0, 1, 2, … in the order given.
+    #[arg(short = 'm', long = "material", value_name = "NAME=VALUE+-TOL")]
+    pub materials: Vec<String>,
+    /// Materials from a TOML file ([[material]] with name, value, tol); they come before any -m.
+    #[arg(long = "materials", value_name = "FILE.toml")]
+    pub materials_file: Option<PathBuf>,
+}
+
+/// `ctmesh info --histogram`: the histogram as a picture.
+#[derive(Debug, Args, Clone)]
+pub struct HistogramArgs {
+    /// Also draw the value histogram (log counts) with the material ranges as a PNG.
+    #[arg(long, value_name = "H.png")]
+    pub histogram: Option<PathBuf>,
+    /// With --histogram: the ranges to shade (default: the suggested materials).
+    #[command(flatten)]
+    pub materials: MaterialArgs,
+}
+
+/// The extract tuning flags that `ctmesh slice` passes on to the extract phases: the same
+/// names, defaults and meaning as `extract`'s.
+#[derive(Debug, Args, Clone)]
+pub struct TuningArgs {
+    /// The scanner's PSF width in voxels, if known (otherwise estimated from the edges).
+    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    pub psf: Option<f64>,
+    /// Gaussian pre-smoothing in voxels, for noisy scans.
+    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    pub smooth: Option<f64>,
+    /// Hysteresis thresholds.
+    #[arg(long, value_enum, default_value = "blur")]
+    pub thresholds: ThresholdArg,
+    /// Sub-voxel edge position.
+    #[arg(long, value_enum, default_value = "gaussian")]
+    pub subvoxel: SubvoxelArg,
+    /// Edge normals.
+    #[arg(long, value_enum, default_value = "gradient")]
+    pub normals: NormalsArg,
+    /// Data term of the graph-cut.
+    #[arg(long, value_enum, default_value = "robust")]
+    pub data_term: DataTermArg,
+    /// Weight λ of the smoothness term.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub lambda: f64,
+    /// Steps of the offset-point descent at most (each d/2).
+    #[arg(long, default_value_t = crate::stage::offsets::DEFAULT_MAX_STEPS)]
+    pub max_steps: u32,
+}
+
+/// A volume axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AxisArg {
+    X,
+    Y,
+    Z,
+}
+
+#[derive(Debug, Args)]
+pub struct SliceArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    #[command(flatten)]
+    pub materials: MaterialArgs,
+    /// The picture to write (.png).
+    #[arg(short, long, value_name = "SLICE.png")]
+    pub output: PathBuf,
+    /// The axis across which to slice.
+    #[arg(long, value_enum, default_value = "z")]
+    pub axis: AxisArg,
+    /// The slice's voxel index along --axis (default: the middle one).
+    #[arg(long, value_name = "K")]
+    pub index: Option<u64>,
+    /// Pixels per voxel (default: enough for a short side of at least 512 pixels).
+    #[arg(long, value_name = "N")]
+    pub scale: Option<u32>,
+    /// Draw this mesh's intersection (a multi-material PLY as extract writes it) instead of
+    /// running the extract phases.
+    #[arg(long, value_name = "M.ply")]
+    pub mesh: Option<PathBuf>,
+    /// With --mesh: also draw these edge-points (as extract --edge-points writes them).
+    #[arg(long, value_name = "E.ply", requires = "mesh")]
+    pub edge_points: Option<PathBuf>,
+    /// Without --mesh: run the extract phases on the slab of 2N+1 slices around the slice
+    /// (clipped to the volume); the graph-cut then sees only that slab.
+    #[arg(long, value_name = "N", default_value_t = 24)]
+    pub slab: u64,
+    #[command(flatten)]
+    pub tuning: TuningArgs,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// Where `ctmesh render` looks from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ViewArg {
+    /// From (+1, +1, +1), z up.
+    Iso,
+    /// From +x: y to the right, z up.
+    X,
+    /// From −y: x to the right, z up.
+    Y,
+    /// From +z: x to the right, y up.
+    Z,
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// The mesh: a multi-material PLY as extract writes it.
+    pub mesh: PathBuf,
+    /// The picture to write (.png).
+    #[arg(short, long, value_name = "VIEW.png")]
+    pub output: PathBuf,
+    /// Picture size in pixels.
+    #[arg(long, value_name = "W,H", default_value = "1024,768")]
+    pub size: String,
+    /// Where to look from.
+    #[arg(long, value_enum, default_value = "iso")]
+    pub view: ViewArg,
+    /// Material names for the legend, in label order (default: material 0, material 1, …).
+    #[arg(long, value_name = "NAME,NAME,...")]
+    pub names: Option<String>,
     #[command(flatten)]
     pub run: RunArgs,
 }

@@ -32,6 +32,7 @@ pub mod materials;
 pub mod maxflow;
 pub mod mesh;
 pub mod phantom;
+pub mod picture;
 pub mod pipeline;
 pub mod stage;
 pub mod stats;

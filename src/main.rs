@@ -45,6 +45,8 @@ fn main() -> ExitCode {
         Command::Phantom(a) => commands::phantom::run(a),
         Command::Extract(a) => commands::extract::run(a),
         Command::Demo(a) => commands::demo::run(a),
+        Command::Slice(a) => commands::slice::run(a),
+        Command::Render(a) => commands::render::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,5 +1,7 @@
 //! `ctmesh info`: what a volume is and which materials its histogram suggests, computed
-//! through the driver in bounded memory (two passes: range, then histogram).
+//! through the driver in bounded memory (two passes: range, then histogram). With
+//! `--histogram H.png` it also draws the histogram with the material ranges — those given
+//! with `-m`/`--materials`, else the suggested ones ([`crate::picture::histogram`]).
 
 use std::io::Write;
 
@@ -7,7 +9,10 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use crate::cli::InfoArgs;
-use crate::config::{RunConfig, open_options};
+use crate::config::{RunConfig, flag_error, open_options};
+use crate::materials::{self, Material};
+use crate::picture::histogram::{self, Band};
+use crate::picture::raster::{check_png_path, write_png};
 use crate::grid::BrickGrid;
 use crate::pipeline::{BrickData, Driver};
 use crate::stats::{Histogram, Range, Suggested, fmt_num, suggest_materials};
@@ -61,17 +66,73 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report 
     }
 }
 
+/// The materials given for the histogram picture, if any (checked like `extract`'s, but
+/// one is enough: a band needs no partner).
+fn given_materials(args: &InfoArgs) -> Result<Vec<Material>> {
+    let m = &args.pictures.materials;
+    let mut ms = match &m.materials_file {
+        Some(p) => materials::read_file(p)?,
+        None => Vec::new(),
+    };
+    for f in &m.materials {
+        ms.push(materials::parse_flag(f)?);
+    }
+    if !ms.is_empty() && args.pictures.histogram.is_none() {
+        let flag = if m.materials.is_empty() {
+            "--materials"
+        } else {
+            "-m/--material"
+        };
+        return Err(flag_error(flag, "is only used with --histogram H.png").into());
+    }
+    Ok(ms)
+}
+
 pub fn run(args: &InfoArgs) -> Result<()> {
     let run = RunConfig::from_args(&args.run)?;
     let opts = open_options(&args.input)?;
+    if let Some(p) = &args.pictures.histogram {
+        check_png_path("--histogram", p)?;
+    }
+    let given = given_materials(args)?;
     let vol = volume::open(&args.input.input, &opts)?;
     let driver = run.driver()?;
     let r = analyse(&vol, &driver, run.brick);
+    if let Some(p) = &args.pictures.histogram {
+        let bands: Vec<Band> = if given.is_empty() {
+            r.suggested
+                .iter()
+                .map(|s| Band {
+                    name: s.name.clone(),
+                    value: s.value,
+                    tol: s.tol,
+                })
+                .collect()
+        } else {
+            given
+                .iter()
+                .map(|m| Band {
+                    name: m.name.clone(),
+                    value: m.value,
+                    tol: m.tol,
+                })
+                .collect()
+        };
+        let title = format!(
+            "{}: value histogram, log counts",
+            args.input.input.display()
+        );
+        let (img, _) = histogram::draw(&r.histogram, &bands, &title, given.is_empty());
+        write_png(p, &img)?;
+    }
     let mut out = std::io::stdout().lock();
     if args.json {
         writeln!(out, "{}", to_json(&r)).context("stdout")?;
     } else {
         write_text(&mut out, &args.input.input.display().to_string(), &r).context("stdout")?;
+        if let Some(p) = &args.pictures.histogram {
+            writeln!(out, "  histogram picture: {}", p.display()).context("stdout")?;
+        }
     }
     Ok(())
 }

@@ -6,3 +6,5 @@ pub mod demo;
 pub mod extract;
 pub mod info;
 pub mod phantom;
+pub mod render;
+pub mod slice;
