@@ -1,6 +1,9 @@
 //! `ctmesh demo`: the README's first command. Makes the three-material phantom (air,
 //! aluminium, steel with triple junctions), describes it, and runs the whole job on it — the
-//! edge-based method and the ISO50 baseline — writing everything into `--dir`.
+//! edge-based method and the ISO50 baseline — writing everything into `--dir`, and draws
+//! the README's pictures of it: the middle z-slice of the edge run (`three_slice.png`),
+//! the edge mesh rendered (`three_render.png`) and the histogram with the materials'
+//! ranges (`three_histogram.png`).
 
 use anyhow::{Context, Result};
 use clap::Parser;
@@ -16,7 +19,9 @@ fn run_cli(args: &[String]) -> Result<()> {
     match cli.command {
         Command::Extract(a) => super::extract::run(&a),
         Command::Info(a) => super::info::run(&a),
-        _ => unreachable!("the demo runs info and extract"),
+        Command::Slice(a) => super::slice::run(&a),
+        Command::Render(a) => super::render::run(&a),
+        _ => unreachable!("the demo runs info, extract, slice and render"),
     }
 }
 
@@ -118,5 +123,74 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             .map(|m| p(&format!("{m}.stl")))
             .join(", ")
     );
+
+    // The pictures: what the edge run saw and made.
+    let volume_s = volume.display().to_string();
+    let materials: Vec<String> = truth.flags.split_whitespace().map(String::from).collect();
+    let mut run_flags: Vec<String> = Vec::new();
+    if let Some(t) = args.run.threads {
+        run_flags.extend(["--threads".into(), t.to_string()]);
+    }
+    if quiet {
+        run_flags.push("-q".into());
+    }
+    let slice_out = p("three_slice.png");
+    println!("5. pictures: ctmesh slice → {slice_out}");
+    let mut a: Vec<String> = vec!["ctmesh".into(), "slice".into(), volume_s.clone()];
+    a.extend(materials.iter().cloned());
+    a.extend([
+        "--mesh".into(),
+        edge_out.clone(),
+        "--edge-points".into(),
+        p("three_edges.ply"),
+        "-o".into(),
+        slice_out,
+    ]);
+    a.extend(run_flags.iter().cloned());
+    run_cli(&a)?;
+    let render_out = p("three_render.png");
+    println!("   ctmesh render → {render_out}");
+    let mut a: Vec<String> = vec![
+        "ctmesh".into(),
+        "render".into(),
+        edge_out.clone(),
+        "-o".into(),
+        render_out,
+        "--size".into(),
+        "800,600".into(),
+        "--names".into(),
+        truth
+            .scene
+            .materials
+            .iter()
+            .map(|m| m.name.as_str())
+            .collect::<Vec<_>>()
+            .join(","),
+    ];
+    a.extend(run_flags.iter().cloned());
+    run_cli(&a)?;
+    let hist_out = p("three_histogram.png");
+    println!("   ctmesh info --histogram → {hist_out}");
+    let mut a: Vec<String> = vec![
+        "ctmesh".into(),
+        "info".into(),
+        volume_s,
+        "--histogram".into(),
+        hist_out,
+    ];
+    a.extend(materials.iter().cloned());
+    a.extend(run_flags.iter().cloned());
+    // The description was printed in step 2; here only the picture is wanted.
+    run_quiet_info(&a)?;
     Ok(())
+}
+
+/// `ctmesh info` for its picture only: its report goes nowhere.
+fn run_quiet_info(args: &[String]) -> Result<()> {
+    let cli = Cli::try_parse_from(args)
+        .map_err(|e| anyhow::anyhow!("{}", e.to_string().lines().next().unwrap_or("")))?;
+    match cli.command {
+        Command::Info(a) => super::info::analyse_and_draw(&a).map(|_| ()),
+        _ => unreachable!("called with info arguments"),
+    }
 }

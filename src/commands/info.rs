@@ -10,10 +10,10 @@ use serde_json::json;
 
 use crate::cli::InfoArgs;
 use crate::config::{RunConfig, flag_error, open_options};
+use crate::grid::BrickGrid;
 use crate::materials::{self, Material};
 use crate::picture::histogram::{self, Band};
 use crate::picture::raster::{check_png_path, write_png};
-use crate::grid::BrickGrid;
 use crate::pipeline::{BrickData, Driver};
 use crate::stats::{Histogram, Range, Suggested, fmt_num, suggest_materials};
 use crate::volume::{self, Volume, VolumeInfo};
@@ -88,7 +88,8 @@ fn given_materials(args: &InfoArgs) -> Result<Vec<Material>> {
     Ok(ms)
 }
 
-pub fn run(args: &InfoArgs) -> Result<()> {
+/// Analyses the volume and, with `--histogram`, draws its picture.
+pub fn analyse_and_draw(args: &InfoArgs) -> Result<Report> {
     let run = RunConfig::from_args(&args.run)?;
     let opts = open_options(&args.input)?;
     if let Some(p) = &args.pictures.histogram {
@@ -118,13 +119,20 @@ pub fn run(args: &InfoArgs) -> Result<()> {
                 })
                 .collect()
         };
-        let title = format!(
-            "{}: value histogram, log counts",
-            args.input.input.display()
+        let input = &args.input.input;
+        let shown = input.file_name().map_or_else(
+            || input.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
         );
+        let title = format!("{shown}: value histogram, log counts");
         let (img, _) = histogram::draw(&r.histogram, &bands, &title, given.is_empty());
         write_png(p, &img)?;
     }
+    Ok(r)
+}
+
+pub fn run(args: &InfoArgs) -> Result<()> {
+    let r = analyse_and_draw(args)?;
     let mut out = std::io::stdout().lock();
     if args.json {
         writeln!(out, "{}", to_json(&r)).context("stdout")?;

@@ -122,7 +122,12 @@ mod tests {
             let e = parse_size(bad).unwrap_err().to_string();
             assert!(e.starts_with("--size: ") && e.contains(bad), "{bad}: {e}");
         }
-        assert!(parse_size("16384,16384").unwrap_err().to_string().contains("more than"));
+        assert!(
+            parse_size("16384,16384")
+                .unwrap_err()
+                .to_string()
+                .contains("more than")
+        );
         assert!(parse_names("air,,steel").is_err());
         assert_eq!(parse_names("air, al").unwrap(), vec!["air", "al"]);
     }

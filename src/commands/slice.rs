@@ -91,7 +91,9 @@ fn extract_config(args: &SliceArgs) -> Result<ExtractConfig> {
         )
     })?;
     let Command::Extract(ea) = cli.command else {
-        return Err(anyhow!("internal: the extract arguments did not parse as extract"));
+        return Err(anyhow!(
+            "internal: the extract arguments did not parse as extract"
+        ));
     };
     let mut cfg = ExtractConfig::from_args(&ea)?;
     cfg.output = None;
@@ -177,7 +179,11 @@ pub fn run(args: &SliceArgs) -> Result<()> {
                 }
                 None => Vec::new(),
             };
-            (segments, marks, format!("mesh {}", mp.display()))
+            let shown = mp.file_name().map_or_else(
+                || mp.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            (segments, marks, format!("mesh {shown}"))
         }
         None => {
             let driver = cfg.run.driver()?;

@@ -83,14 +83,19 @@ fn ticks(lo: f64, hi: f64, n: f64) -> Vec<f64> {
 
 /// Draws the histogram of `title` with `bands` (`suggested` says whether they came from
 /// the histogram itself, for the legend).
-pub fn draw(h: &Histogram, bands: &[Band], title: &str, suggested: bool) -> (Image, HistogramLayout) {
+pub fn draw(
+    h: &Histogram,
+    bands: &[Band],
+    title: &str,
+    suggested: bool,
+) -> (Image, HistogramLayout) {
     let mut lo = h.lo;
     let mut hi = h.hi;
     for b in bands {
         lo = lo.min(b.value - b.tol);
         hi = hi.max(b.value + b.tol);
     }
-    if !(hi > lo) {
+    if hi <= lo || hi.is_nan() {
         hi = lo + 1.0;
     }
     let total = h.total();
@@ -179,7 +184,10 @@ pub fn draw(h: &Histogram, bands: &[Band], title: &str, suggested: bool) -> (Ima
         let ty = 26 + row as i64 * (LINE_HEIGHT + 2);
         img.text(tx, ty, &b.name, TEXT, WIDTH as i64);
         label_end[row] = label_end[row].max(tx + tw + 4);
-        img.fill_rect(Rect::new(cx, ty + 9, 1, PLOT.y - ty - 9), blend(c, TEXT, 0.6));
+        img.fill_rect(
+            Rect::new(cx, ty + 9, 1, PLOT.y - ty - 9),
+            blend(c, TEXT, 0.6),
+        );
     }
 
     // Axes and value ticks.
@@ -249,6 +257,8 @@ mod tests {
             .collect();
         let (a, b) = (cols[0], *cols.last().unwrap());
         assert_eq!(cols.len() as i64, b - a + 1);
-        assert!((a as f64 - l.x_of(40.0)).abs() <= 1.0 && (b as f64 + 1.0 - l.x_of(60.0)).abs() <= 1.0);
+        assert!(
+            (a as f64 - l.x_of(40.0)).abs() <= 1.0 && (b as f64 + 1.0 - l.x_of(60.0)).abs() <= 1.0
+        );
     }
 }

@@ -128,15 +128,19 @@ mod tests {
         for c in &all {
             assert!(hue_of(*c).is_some(), "{c:?} is grey");
         }
-        let first: Vec<Rgb> = all[..8].iter().chain(&all[255..255 + 12]).copied().collect();
+        let first: Vec<Rgb> = all[..8]
+            .iter()
+            .chain(&all[255..255 + 12])
+            .copied()
+            .collect();
         for (i, a) in first.iter().enumerate() {
             for b in &first[..i] {
                 assert_ne!(a, b);
             }
         }
-        for k in 0..6 {
-            for l in 0..k {
-                let d = (PAIR_HUES[k] - PAIR_HUES[l]).abs();
+        for (k, a) in PAIR_HUES[..6].iter().enumerate() {
+            for b in &PAIR_HUES[..k] {
+                let d = (a - b).abs();
                 assert!(d.min(360.0 - d) >= 45.0);
             }
         }

@@ -167,13 +167,7 @@ impl Image {
 
     /// The pixels whose centres lie within `r` of `centre`, inside `clip`, coloured by
     /// `colour(dx, dy)` of the offset from the centre; at least the pixel holding the centre.
-    pub fn disc(
-        &mut self,
-        centre: [f64; 2],
-        r: f64,
-        clip: Rect,
-        colour: impl Fn(f64, f64) -> Rgb,
-    ) {
+    pub fn disc(&mut self, centre: [f64; 2], r: f64, clip: Rect, colour: impl Fn(f64, f64) -> Rgb) {
         let clip = clip.intersect(&self.rect());
         let (cx, cy) = (centre[0], centre[1]);
         if !(cx.is_finite() && cy.is_finite()) {

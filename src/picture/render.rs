@@ -163,8 +163,22 @@ fn projected_bounds(mesh: &Mesh, right: [f64; 3], up: [f64; 3]) -> Option<[f64; 
             [x, x, y, y]
         })
         .reduce(
-            || [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY],
-            |a, b| [a[0].min(b[0]), a[1].max(b[1]), a[2].min(b[2]), a[3].max(b[3])],
+            || {
+                [
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                ]
+            },
+            |a, b| {
+                [
+                    a[0].min(b[0]),
+                    a[1].max(b[1]),
+                    a[2].min(b[2]),
+                    a[3].max(b[3]),
+                ]
+            },
         );
     (b[0] <= b[1]).then_some(b)
 }
@@ -187,7 +201,10 @@ pub fn fit(mesh: &Mesh, v: View, view: Rect) -> Projection {
         };
     };
     let m = margin(view.w, view.h);
-    let (aw, ah) = ((view.w as f64 - 2.0 * m).max(1.0), (view.h as f64 - 2.0 * m).max(1.0));
+    let (aw, ah) = (
+        (view.w as f64 - 2.0 * m).max(1.0),
+        (view.h as f64 - 2.0 * m).max(1.0),
+    );
     let (bw, bh) = (x1 - x0, y1 - y0);
     let scale = match (bw > 0.0, bh > 0.0) {
         (true, true) => (aw / bw).min(ah / bh),
@@ -212,7 +229,14 @@ struct ZBuffer {
 }
 
 /// Rasterizes faces `first..first + faces.len()` into `zb` (view area `w × h`).
-fn rasterize(faces: &[[u32; 3]], first: u32, screen: &[[f32; 3]], w: usize, h: usize, zb: &mut ZBuffer) {
+fn rasterize(
+    faces: &[[u32; 3]],
+    first: u32,
+    screen: &[[f32; 3]],
+    w: usize,
+    h: usize,
+    zb: &mut ZBuffer,
+) {
     let (wf, hf) = (w as f32, h as f32);
     for (k, f) in faces.iter().enumerate() {
         let (Some(&a), Some(&b), Some(&c)) = (
@@ -230,7 +254,7 @@ fn rasterize(faces: &[[u32; 3]], first: u32, screen: &[[f32; 3]], w: usize, h: u
             (b, c)
         };
         // Zero, or NaN from a vertex that is not finite.
-        if !(area > 0.0) {
+        if area.is_nan() || area <= 0.0 {
             continue;
         }
         let minx = a[0].min(b[0]).min(c[0]);
@@ -298,6 +322,9 @@ pub fn render(mesh: &Mesh, names: &[String], opts: &RenderOptions) -> Rendered {
             Swatch::Fill(pair_colour(p[0], p[1])),
             format!("{} | {}", name(p[0]), name(p[1])),
         ));
+    }
+    if !pairs.is_empty() {
+        entries.push(Entry::new(Swatch::None, "darker: a face seen from behind"));
     }
     let mut lh = legend::height(&entries, w);
     if lh > h / 3 {
@@ -455,7 +482,10 @@ mod tests {
                 view: View::Z,
             },
         );
-        assert_eq!(r.legend.h, 0, "a 2-line legend is more than a third of 100 px? no");
+        assert_eq!(
+            r.legend.h, 0,
+            "a 2-line legend is more than a third of 100 px? no"
+        );
         let lit: Vec<(i64, i64)> = (0..100)
             .flat_map(|y| (0..100).map(move |x| (x, y)))
             .filter(|&(x, y)| r.image.get(x, y) != Some(BACKGROUND))
@@ -469,7 +499,11 @@ mod tests {
         ];
         // 2 × 1 fitted into 92 × 92 (margin 4): 92 × 46 pixels, centred.
         assert_eq!(bbox, [4, 95, 27, 72]);
-        assert_eq!(lit.len(), 92 * 46, "every pixel of the box, the diagonal included");
+        assert_eq!(
+            lit.len(),
+            92 * 46,
+            "every pixel of the box, the diagonal included"
+        );
         assert_eq!(r.covered, 92 * 46);
         // The normal (+z) faces the viewer: front-lit colour of pair (0, 1).
         let c = r.image.get(50, 50).unwrap();

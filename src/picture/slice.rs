@@ -287,7 +287,10 @@ pub fn draw(input: &SliceInput) -> (Image, SliceLayout) {
 
     let mut entries = vec![Entry::new(Swatch::None, input.caption.clone())];
     for (j, n) in input.names.iter().enumerate() {
-        entries.push(Entry::new(Swatch::Fill(material_colour(j as u8)), n.clone()));
+        entries.push(Entry::new(
+            Swatch::Fill(material_colour(j as u8)),
+            n.clone(),
+        ));
     }
     let pairs = pairs_of(input.segments);
     for p in &pairs {
@@ -363,7 +366,10 @@ mod tests {
         assert_eq!(p.size(), [10, 30]);
         assert_eq!(p.extent(), Extent::new([0, 19, 0], [10, 20, 30]));
         let e = Plane::new([10, 20, 30], 1, 20).unwrap_err().to_string();
-        assert!(e.starts_with("--index: ") && e.contains("0..19 along y"), "{e}");
+        assert!(
+            e.starts_with("--index: ") && e.contains("0..19 along y"),
+            "{e}"
+        );
         assert_eq!(default_scale([64, 64]), 8);
         assert_eq!(default_scale([2000, 100]), 4);
         assert_eq!(default_scale([4000, 10]), 2);
@@ -374,7 +380,13 @@ mod tests {
     /// A closed cube `[0,4]³` of material 1 in 0, two triangles a side, outward normals.
     fn cube() -> Mesh {
         let v: Vec<[f32; 3]> = (0..8)
-            .map(|i| [(i & 1) as f32 * 4.0, (i >> 1 & 1) as f32 * 4.0, (i >> 2) as f32 * 4.0])
+            .map(|i| {
+                [
+                    (i & 1) as f32 * 4.0,
+                    (i >> 1 & 1) as f32 * 4.0,
+                    (i >> 2) as f32 * 4.0,
+                ]
+            })
             .collect();
         let quads = [
             [0, 2, 3, 1],
