@@ -873,6 +873,17 @@ fn bad_picture_flags_give_one_line_and_leave_no_file() {
         (with("slice", &["-o", &o, "--scale", "5000"]), "--scale"),
         (with("slice", &["-o", &o, "--mesh", s(&junk)]), "junk.ply"),
         (with("slice", &["-o", &o, "--mesh", s(&text)]), "--mesh"),
+        (
+            with(
+                "slice",
+                &["-o", &o, "--mesh", s(&good), "--edge-points", s(&junk)],
+            ),
+            "--edge-points",
+        ),
+        (
+            with("slice", &["-o", &o, "--edge-points", s(&junk)]),
+            "--mesh",
+        ),
         (with("slice", &["-o", &o, "--psf", "-1"]), "--psf"),
         (with("slice", &["-o", &o, "--slab", "1"]), "--slab"),
         (

@@ -13,7 +13,7 @@
 use std::ffi::OsString;
 use std::time::Instant;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Result, anyhow};
 use clap::{Parser, ValueEnum};
 
 use crate::cli::{AxisArg, Cli, Command, SliceArgs};
@@ -160,11 +160,16 @@ pub fn run(args: &SliceArgs) -> Result<()> {
 
     let (segments, marks, source) = match &args.mesh {
         Some(mp) => {
-            let mesh = read_ply(mp).with_context(|| "--mesh".to_string())?;
+            // The error names the file and its cause; its source would repeat the cause.
+            let mesh = read_ply(mp).map_err(|e| anyhow!("--mesh: {e}"))?;
             let segments = section(&mesh, &frame, &plane);
             let marks = match &args.edge_points {
                 Some(ep) => {
-                    let pts = read_points(ep).with_context(|| "--edge-points".to_string())?;
+                    // Format errors name the file; read errors do not.
+                    let pts = read_points(ep).map_err(|e| match e.kind() {
+                        std::io::ErrorKind::InvalidData => anyhow!("--edge-points: {e}"),
+                        _ => anyhow!("--edge-points: {}: {e}", ep.display()),
+                    })?;
                     let inv = info.spacing.map(|s| 1.0 / s);
                     markers(
                         pts.iter().map(|r| {
