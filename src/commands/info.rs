@@ -1,5 +1,7 @@
 //! `ctmesh info`: what a volume is and which materials its histogram suggests, computed
-//! through the driver in bounded memory (two passes: range, then histogram).
+//! through the driver in bounded memory (two passes: range, then histogram). With
+//! `--histogram H.png` it also draws the histogram with the material ranges — those given
+//! with `-m`/`--materials`, else the suggested ones ([`crate::picture::histogram`]).
 
 use std::io::Write;
 
@@ -7,8 +9,11 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use crate::cli::InfoArgs;
-use crate::config::{RunConfig, open_options};
+use crate::config::{RunConfig, flag_error, open_options};
 use crate::grid::BrickGrid;
+use crate::materials::{self, Material};
+use crate::picture::histogram::{self, Band};
+use crate::picture::raster::{check_png_path, write_png};
 use crate::pipeline::{BrickData, Driver};
 use crate::stats::{Histogram, Range, Suggested, fmt_num, suggest_materials};
 use crate::volume::{self, Volume, VolumeInfo};
@@ -61,17 +66,81 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report 
     }
 }
 
-pub fn run(args: &InfoArgs) -> Result<()> {
+/// The materials given for the histogram picture, if any (checked like `extract`'s, but
+/// one is enough: a band needs no partner).
+fn given_materials(args: &InfoArgs) -> Result<Vec<Material>> {
+    let m = &args.pictures.materials;
+    let mut ms = match &m.materials_file {
+        Some(p) => materials::read_file(p)?,
+        None => Vec::new(),
+    };
+    for f in &m.materials {
+        ms.push(materials::parse_flag(f)?);
+    }
+    if !ms.is_empty() && args.pictures.histogram.is_none() {
+        let flag = if m.materials.is_empty() {
+            "--materials"
+        } else {
+            "-m/--material"
+        };
+        return Err(flag_error(flag, "is only used with --histogram H.png").into());
+    }
+    Ok(ms)
+}
+
+/// Analyses the volume and, with `--histogram`, draws its picture.
+pub fn analyse_and_draw(args: &InfoArgs) -> Result<Report> {
     let run = RunConfig::from_args(&args.run)?;
     let opts = open_options(&args.input)?;
+    if let Some(p) = &args.pictures.histogram {
+        check_png_path("--histogram", p)?;
+    }
+    let given = given_materials(args)?;
     let vol = volume::open(&args.input.input, &opts)?;
     let driver = run.driver()?;
     let r = analyse(&vol, &driver, run.brick);
+    if let Some(p) = &args.pictures.histogram {
+        let bands: Vec<Band> = if given.is_empty() {
+            r.suggested
+                .iter()
+                .map(|s| Band {
+                    name: s.name.clone(),
+                    value: s.value,
+                    tol: s.tol,
+                })
+                .collect()
+        } else {
+            given
+                .iter()
+                .map(|m| Band {
+                    name: m.name.clone(),
+                    value: m.value,
+                    tol: m.tol,
+                })
+                .collect()
+        };
+        let input = &args.input.input;
+        let shown = input.file_name().map_or_else(
+            || input.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let title = format!("{shown}: value histogram, log counts");
+        let (img, _) = histogram::draw(&r.histogram, &bands, &title, given.is_empty());
+        write_png(p, &img)?;
+    }
+    Ok(r)
+}
+
+pub fn run(args: &InfoArgs) -> Result<()> {
+    let r = analyse_and_draw(args)?;
     let mut out = std::io::stdout().lock();
     if args.json {
         writeln!(out, "{}", to_json(&r)).context("stdout")?;
     } else {
         write_text(&mut out, &args.input.input.display().to_string(), &r).context("stdout")?;
+        if let Some(p) = &args.pictures.histogram {
+            writeln!(out, "  histogram picture: {}", p.display()).context("stdout")?;
+        }
     }
     Ok(())
 }
