@@ -277,6 +277,19 @@ fn demo_writes_closed_meshes_labels_and_one_stl_per_material() {
     }
     let labels = ctmesh::volume::open(&d.join("three_labels.nrrd"), &Default::default()).unwrap();
     assert_eq!(ctmesh::volume::Volume::info(&labels).dims, [64, 64, 64]);
+    // The pictures the README shows: decodable PNGs, each more than one colour.
+    for name in ["three_slice.png", "three_render.png", "three_histogram.png"] {
+        let f = std::fs::File::open(d.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let mut r = png::Decoder::new(std::io::BufReader::new(f))
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; r.output_buffer_size().unwrap()];
+        let info = r.next_frame(&mut buf).unwrap();
+        assert!(info.width >= 256 && info.height >= 256, "{name}: {info:?}");
+        let px = &buf[..info.buffer_size()];
+        let colours: std::collections::BTreeSet<&[u8]> = px.chunks(3).collect();
+        assert!(colours.len() > 8, "{name}: {} colours", colours.len());
+    }
 }
 
 #[test]

@@ -671,7 +671,7 @@ pub fn mesh_edges_in(
         |seq, (core_final, piece)| sink.take(seq, &grid.brick(seq).core, &core_final, piece),
     )?;
     drop(regions);
-    sink.finish(&info, report, out)
+    sink.finish(&info, report, out, driver.progress())
 }
 
 /// The bytes of mesh pieces held in memory: a quarter of the memory limit.
@@ -743,13 +743,20 @@ impl<'a> PieceStore<'a> {
         Ok(())
     }
 
-    /// Welds everything into `out`.
-    pub fn finish(mut self, frame: &Frame, out: &mut dyn MeshOut) -> Result<(), ExtractError> {
+    /// Welds everything into `out`, reporting slabs done (two passes) to `progress`.
+    pub fn finish(
+        mut self,
+        frame: &Frame,
+        out: &mut dyn MeshOut,
+        progress: &crate::pipeline::Progress,
+    ) -> Result<(), ExtractError> {
+        let stage = progress.stage("merge", 2 * self.slabs.len() as u64, "slab passes");
         let mut calls = vec![0u8; self.slabs.len()];
         let spill = self.spill.take();
         let slabs = &mut self.slabs;
         merge_slabs(slabs.len(), self.totals, frame, out, |s| {
             calls[s] += 1;
+            stage.inc(1);
             let first = calls[s] == 1;
             let mut pieces = Vec::with_capacity(slabs[s].len());
             for slot in slabs[s].iter_mut() {
@@ -774,7 +781,9 @@ impl<'a> PieceStore<'a> {
                 });
             }
             Ok(pieces)
-        })
+        })?;
+        stage.finish();
+        Ok(())
     }
 }
 
@@ -820,6 +829,7 @@ impl<'w> MeshSink<'w> {
         info: &VolumeInfo,
         mut report: MeshReport,
         out: &mut dyn MeshOut,
+        progress: &crate::pipeline::Progress,
     ) -> Result<MeshReport, ExtractError> {
         report.vertices = self.pieces.totals.vertices;
         report.faces = self.pieces.totals.triangles;
@@ -828,7 +838,7 @@ impl<'w> MeshSink<'w> {
         report.inconsistent_crossings = self.stats.inconsistent_crossings;
         report.clamped_vertices = self.stats.clamped_vertices;
         report.face_vertices = self.stats.face_vertices;
-        self.pieces.finish(&Frame::of(info), out)?;
+        self.pieces.finish(&Frame::of(info), out, progress)?;
         Ok(report)
     }
 }
@@ -880,5 +890,5 @@ pub fn mesh_iso_in(
         },
         |brick, (core_final, piece)| sink.take(brick.index, &brick.core, &core_final, piece),
     )?;
-    sink.finish(&info, MeshReport::default(), out)
+    sink.finish(&info, MeshReport::default(), out, driver.progress())
 }
