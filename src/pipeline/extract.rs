@@ -8,20 +8,20 @@
 //!    bricks.
 //! 2. **offsets** — per brick, the two descended offset-points of each kept edge-point;
 //!    *global*: the edge-point graph, the energy, α-expansion per connected component.
-//! 3. **regions** — per brick, `f_j` and `l(x)` on the core; the components of grid points
-//!    where no `f_j` is defined; *global*: their labels, across bricks.
-//! 4. **contour** — per brick, labels and `f_j` on the core and its one-point halo, dual
+//! 3. **regions** — per brick, `f_j` and `l(x)` on the core, kept as runs along x; the
+//!    components of grid points where no `f_j` is defined; *global*: their labels, across
+//!    bricks.
+//! 4. **contour** — per brick, the finished labels of the core and its one-point halo read
+//!    from phase 3's runs, `f_j` evaluated only at the ends of crossed edges, dual
 //!    contouring of the core's cells and edges; the pieces merged by 64-bit vertex key.
 
 use crate::config::ExtractConfig;
-use crate::grid::{Brick, BrickGrid, Extent, global_coord, global_index};
+use crate::grid::{Brick, BrickGrid, Extent, global_coord};
 use crate::materials::min_contrast;
 use crate::mesh::merge::Merger;
 use crate::mesh::{Frame, Mesh, MeshError};
 use crate::pipeline::{BrickData, Driver};
-use crate::stage::contour::{
-    self, ContourParams, ContourScratch, ContourStats, ImplicitField, LabelBrick,
-};
+use crate::stage::contour::{self, ContourParams, ContourScratch, ContourStats, LabelBrick};
 use crate::stage::edges::EdgePoint;
 use crate::stage::edges::sigma::GradientHistogram;
 use crate::stage::edges::{
@@ -30,10 +30,10 @@ use crate::stage::edges::{
 use crate::stage::energy::{self, DataTerm, EnergyParams};
 use crate::stage::graph;
 use crate::stage::hysteresis;
-use crate::stage::implicit::{self, ImplicitBrick, ImplicitParams, OrientedPoint, ValueGradient};
+use crate::stage::implicit::{self, ImplicitParams, LazyImplicit, OrientedPoint};
 use crate::stage::iso::{self, IsoField};
 use crate::stage::offsets::{self, EdgeInput, OffsetParams, OffsetPoint, Stop};
-use crate::stage::regions::{self, RegionBrick, UNDEFINED};
+use crate::stage::regions::{self, RegionBrick};
 use crate::volume::Volume;
 use crate::volume::VolumeInfo;
 use crate::volume::writer::NrrdBrickWriter;
@@ -360,34 +360,6 @@ pub struct MeshResult {
     pub report: MeshReport,
 }
 
-/// `f_j` of a brick, as the contouring asks for it (gradients per voxel). The contouring
-/// asks for `∇f_j1` and `∇f_j2` at each crossing in turn, so the last point's gradients of
-/// every material are kept.
-struct PouField<'a> {
-    f: &'a ImplicitBrick,
-    spacing: [f64; 3],
-    last: std::cell::RefCell<([u64; 3], Vec<Option<ValueGradient>>)>,
-}
-
-impl ImplicitField for PouField<'_> {
-    fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
-        self.f.value(j, p)
-    }
-    fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]> {
-        let key = x.map(f64::to_bits);
-        let mut last = self.last.borrow_mut();
-        if last.0 != key || last.1.is_empty() {
-            last.0 = key;
-            self.f.values_and_gradients(x, &mut last.1);
-        }
-        last.1
-            .get(j as usize)
-            .copied()
-            .flatten()
-            .map(|(_, g)| std::array::from_fn(|a| g[a] * self.spacing[a]))
-    }
-}
-
 /// The oriented point sets `P_j` near `region` (METHOD.md Step 3): `(p, +n)` joins
 /// `P_{l+}` and `(p, −n)` joins `P_{l−}` where the two sides' labels differ.
 fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
@@ -430,13 +402,6 @@ fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
     out
 }
 
-/// Labels of `ext` from the implicit functions, [`UNDEFINED`] where none is defined.
-fn pou_labels(f: &ImplicitBrick, ext: &Extent) -> Vec<u8> {
-    ext.points()
-        .map(|p| f.label(p).unwrap_or(UNDEFINED))
-        .collect()
-}
-
 /// Phases 3 and 4 for the edge method: implicit functions, labels for every grid point,
 /// closed multi-material dual contouring, and the label volume if asked.
 pub fn mesh_edges(
@@ -457,7 +422,7 @@ pub fn mesh_edges(
     let reach = iparams.reach();
     let mut report = MeshReport::default();
 
-    // Phase 3: labels on each core, and the regions where none is defined.
+    // Phase 3: labels on each core, kept as runs with the regions where none is defined.
     let grid = BrickGrid::new(dims, cfg.run.brick, [0; 3]);
     let mut regions: Vec<RegionBrick> = Vec::with_capacity(grid.len() as usize);
     driver.map_bricks(
@@ -467,10 +432,7 @@ pub fn mesh_edges(
         |b: &BrickData, _: &mut ()| {
             let core = b.brick.core;
             let f = implicit::evaluate(oriented_points(res, &core.pad_by(reach)), &core, &iparams);
-            let l = pou_labels(&f, &core);
-            let mut r = regions::local_regions(&core, dims, &l, &b.values, n);
-            r.comp = Vec::new(); // recomputed from the same labels in phase 4
-            Ok::<_, ExtractError>(r)
+            Ok::<_, ExtractError>(regions::local_regions(&core, &f.labels(), &b.values, n))
         },
         |_, r| {
             report.region_points += r.value_count.iter().sum::<u64>();
@@ -481,7 +443,8 @@ pub fn mesh_edges(
     let resolved = regions::resolve(&grid, &regions, &values);
     report.regions = resolved.iter().map(|r| r.len() as u64).sum();
 
-    // Phase 4: contour every brick.
+    // Phase 4: contour every brick, with phase 3's labels (undefined points taking their
+    // region's) and f_j evaluated only where the contouring asks.
     let cparams = ContourParams::default();
     let mut sink = MeshSink::new(labels_out);
     driver.run_ordered(
@@ -492,42 +455,17 @@ pub fn mesh_edges(
         |b: Brick, scratch: &mut ContourScratch| {
             let core = b.core;
             let lext = contour::label_extent(&core).intersect(&grid.volume);
-            let f = implicit::evaluate(oriented_points(res, &lext.pad_by(reach)), &lext, &iparams);
-            let mut l = pou_labels(&f, &lext);
-            // Undefined points take their region's label: those of this core from the
-            // components recomputed here, those of a neighbour's core from its shell.
-            let core_labels: Vec<u8> = core.points().map(|p| l[lext.offset_of(p)]).collect();
-            let own =
-                regions::local_regions(&core, dims, &core_labels, &vec![0.0; core_labels.len()], n);
-            for (k, p) in lext.points().enumerate() {
-                if l[k] != UNDEFINED {
-                    continue;
-                }
-                l[k] = if core.contains(p) {
-                    resolved[b.index as usize][own.comp[core.offset_of(p)] as usize]
-                } else {
-                    let nb = grid.brick_of(p) as usize;
-                    let g = global_index(dims, p);
-                    let shell = &regions[nb].shell;
-                    match shell.binary_search_by_key(&g, |e| e.0) {
-                        Ok(i) if shell[i].1 >= 256 => resolved[nb][(shell[i].1 - 256) as usize],
-                        Ok(i) => shell[i].1 as u8,
-                        Err(_) => unreachable!("a core's boundary point is in its shell"),
-                    }
-                };
-            }
-            let core_final: Vec<u8> = core.points().map(|p| l[lext.offset_of(p)]).collect();
-            let field = PouField {
-                f: &f,
-                spacing: info.spacing,
-                last: Default::default(),
-            };
+            let labels = regions::final_labels(&grid, &regions, &resolved, &lext);
+            let core_final = regions::final_labels(&grid, &regions, &resolved, &core);
+            let fext = contour::field_extent(&core, dims);
+            let field =
+                LazyImplicit::new(oriented_points(res, &fext.pad_by(reach)), &fext, &iparams);
             let out = contour::contour_brick(
                 &core,
                 dims,
                 &LabelBrick {
                     extent: lext,
-                    labels: l,
+                    labels,
                 },
                 &field,
                 &cparams,

@@ -92,6 +92,10 @@ pub trait ImplicitField {
     fn value(&self, j: u8, p: [i64; 3]) -> Option<f32>;
     /// `∇f_j` at any point `x` (voxel units, per voxel); `None` where undefined.
     fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]>;
+    /// Called once per brick before its crossings are computed, with every grid point where
+    /// [`Self::value`] will then be asked (some more than once): a field that evaluates on
+    /// demand may evaluate them all in one pass. The default does nothing.
+    fn prepare(&self, _points: &[[i64; 3]]) {}
 }
 
 /// Label stencil radius: cells around owned edges reach one point below the core, cell
@@ -258,14 +262,37 @@ pub fn edge_id(dims: [u64; 3], p: [i64; 3], a: usize) -> u64 {
     i * 3 + a as u64
 }
 
-/// Reusable buffers (one per worker).
+/// Reusable buffers (one per worker). The dense per-cell and per-edge indices are sized
+/// for the largest brick seen and kept empty between bricks (only the entries a brick set
+/// are cleared), so a brick costs time in proportion to its interfaces, not its volume.
 #[derive(Default)]
 pub struct ContourScratch {
     labels: Vec<u8>,
-    topo: Vec<CellTopo>,
+    /// Per cell of the topology extent: its place in `cells`, or [`NO_CELL`].
+    topo_at: Vec<u32>,
+    /// The cells with a label change, in z, y, x order.
+    cells: Vec<ActiveCell>,
+    /// Per owned edge (3 per point): its place in `crossings`, or [`NO_CROSSING`].
     crossing_at: Vec<u32>,
     crossings: Vec<Crossing>,
+    /// The entries of `crossing_at` set.
+    crossing_slots: Vec<usize>,
     patch: Vec<Crossing>,
+    /// One row's label-change flags.
+    mask: Vec<u8>,
+    /// The grid points handed to [`ImplicitField::prepare`].
+    ends: Vec<[i64; 3]>,
+}
+
+const NO_CELL: u32 = u32::MAX;
+const NO_CROSSING: u32 = u32::MAX;
+
+/// A cell with a label change: its index in the topology extent, min corner and patches.
+#[derive(Clone, Copy, Debug)]
+struct ActiveCell {
+    at: usize,
+    c: [i64; 3],
+    topo: CellTopo,
 }
 
 /// Contours one brick: the vertices of the cells it owns and the polygons of the grid
@@ -315,11 +342,23 @@ pub fn contour_brick(
     // Labels over the work extent, virtual points resolved.
     let ContourScratch {
         labels: wl,
-        topo,
+        topo_at,
+        cells,
         crossing_at,
         crossings,
+        crossing_slots,
         patch,
+        mask,
+        ends,
     } = scratch;
+    // The dense indices are all-empty between bricks: clear what the last brick set.
+    for cell in cells.drain(..) {
+        topo_at[cell.at] = NO_CELL;
+    }
+    for slot in crossing_slots.drain(..) {
+        crossing_at[slot] = NO_CROSSING;
+    }
+    crossings.clear();
     wl.clear();
     wl.resize(work.len() as usize, outside.unwrap_or(0));
     {
@@ -339,43 +378,90 @@ pub fn contour_brick(
     let corner_off: [usize; 8] =
         std::array::from_fn(|k| (k & 1) * wstr[0] + ((k >> 1) & 1) * wstr[1] + (k >> 2) * wstr[2]);
 
-    // Topology of every cell the brick looks at: its own and those around its edges.
+    // Topology of every cell the brick looks at (its own and those around its edges) with
+    // a label change, found row by row: a cell changes where one of its four corner
+    // columns differs within itself or from the next.
     let tcells = Extent::new(std::array::from_fn(|a| core.min[a] - 1), core.max);
     let (wflat, tflat) = (Flat::new(&work), Flat::new(&tcells));
-    topo.clear();
-    topo.resize(tcells.len() as usize, CellTopo::EMPTY);
-    for z in tcells.min[2]..tcells.max[2] {
-        for y in tcells.min[1]..tcells.max[1] {
-            for x in tcells.min[0]..tcells.max[0] {
-                let c = [x, y, z];
-                if !inside(&space.cells, c) {
+    if topo_at.len() < tcells.len() as usize {
+        topo_at.resize(tcells.len() as usize, NO_CELL);
+    }
+    let scan = tcells.intersect(&space.cells);
+    for z in scan.min[2]..scan.max[2] {
+        for y in scan.min[1]..scan.max[1] {
+            let (x0, len) = (scan.min[0], (scan.max[0] - scan.min[0]) as usize);
+            let i0 = wflat.at([x0, y, z]);
+            let r00 = &wl[i0..i0 + len + 1];
+            let r10 = &wl[i0 + wstr[1]..i0 + wstr[1] + len + 1];
+            let r01 = &wl[i0 + wstr[2]..i0 + wstr[2] + len + 1];
+            let r11 = &wl[i0 + wstr[1] + wstr[2]..i0 + wstr[1] + wstr[2] + len + 1];
+            mask.clear();
+            mask.extend(
+                r00.iter()
+                    .zip(r10)
+                    .zip(r01)
+                    .zip(r11)
+                    .map(|(((&a, &b), &c), &d)| (a ^ b) | (a ^ c) | (a ^ d)),
+            );
+            for x in 0..len {
+                if mask[x] | mask[x + 1] | (r00[x] ^ r00[x + 1]) == 0 {
                     continue;
                 }
-                let base = wflat.at(c);
+                let c = [x0 + x as i64, y, z];
+                let base = i0 + x;
                 let l: [u8; 8] = std::array::from_fn(|k| wl[base + corner_off[k]]);
-                if l.iter().all(|&v| v == l[0]) {
-                    continue;
-                }
-                topo[tflat.at(c)] = cell_topology(&l);
+                let at = tflat.at(c);
+                topo_at[at] = cells.len() as u32;
+                cells.push(ActiveCell {
+                    at,
+                    c,
+                    topo: cell_topology(&l),
+                });
             }
         }
     }
 
     let owned = owned_extent(core, params.outside);
     let cross_pts = Extent::new(owned.min, std::array::from_fn(|a| owned.max[a] + 1));
-    crossing_at.clear();
-    crossing_at.resize(cross_pts.len() as usize * 3, u32::MAX);
-    crossings.clear();
+    if crossing_at.len() < cross_pts.len() as usize * 3 {
+        crossing_at.resize(cross_pts.len() as usize * 3, NO_CROSSING);
+    }
+
+    // The grid points whose f the crossings will read: the ends, inside the volume, of the
+    // crossed edges of the owned cells (face vertices use edges of those cells too).
+    let tb = tables();
+    let own_cells = owned.intersect(&space.cells);
+    ends.clear();
+    for cell in cells.iter() {
+        if !inside(&own_cells, cell.c) {
+            continue;
+        }
+        for e in 0..12 {
+            if cell.topo.patch[e] == CellTopo::NONE {
+                continue;
+            }
+            let p = add(cell.c, tb.edge_lower[e]);
+            let mut q = p;
+            q[tb.edge_axis[e] as usize] += 1;
+            if inside(&space.volume, p) && inside(&space.volume, q) {
+                ends.push(p);
+                ends.push(q);
+            }
+        }
+    }
+    field.prepare(ends);
 
     let mut ctx = Ctx {
         space,
         work: wflat,
         labels: wl,
         tcells: tflat,
-        topo,
+        topo_at,
+        cells,
         cross_pts: Flat::new(&cross_pts),
         crossing_at,
         crossings,
+        crossing_slots,
         field,
         owned,
         stats: ContourStats::default(),
@@ -383,11 +469,9 @@ pub fn contour_brick(
     let mut piece = MeshPiece::default();
 
     // Vertices, ascending key: cells in global order, slots ascending within a cell.
-    let tb = tables();
-    let own_cells = owned.intersect(&space.cells);
-    for c in Points::new(&own_cells) {
-        let t = *ctx.topo_of(c);
-        if t.count == 0 {
+    for i in 0..ctx.cells.len() {
+        let ActiveCell { c, topo: t, .. } = ctx.cells[i];
+        if !inside(&own_cells, c) {
             continue;
         }
         let mut xs = [[0.0; 3]; MAX_PATCHES as usize];
@@ -440,55 +524,81 @@ pub fn contour_brick(
         }
     }
 
-    // Polygons, ascending edge id.
-    for p in Points::new(&owned) {
-        for a in 0..3 {
-            let mut q = p;
-            q[a] += 1;
-            if !inside(&space.points, p) || !inside(&space.points, q) {
-                continue;
+    // Polygons, ascending edge id: the owned points row by row, those with a neighbour
+    // of another label along +x, +y or +z first found by comparing whole rows.
+    for z in owned.min[2]..owned.max[2] {
+        for y in owned.min[1]..owned.max[1] {
+            let (x0, len) = (owned.min[0], (owned.max[0] - owned.min[0]) as usize);
+            let i0 = wflat.at([x0, y, z]);
+            {
+                let l = &ctx.labels;
+                let r = &l[i0..i0 + len];
+                let rx = &l[i0 + 1..i0 + 1 + len];
+                let ry = &l[i0 + wstr[1]..i0 + wstr[1] + len];
+                let rz = &l[i0 + wstr[2]..i0 + wstr[2] + len];
+                mask.clear();
+                mask.extend(
+                    r.iter()
+                        .zip(rx)
+                        .zip(ry)
+                        .zip(rz)
+                        .map(|(((&a, &b), &c), &d)| (a ^ b) | (a ^ c) | (a ^ d)),
+                );
             }
-            let (lp, lq) = (ctx.label(p), ctx.label(q));
-            if lp == lq {
-                continue;
-            }
-            let (b, cc) = ((a + 1) % 3, (a + 2) % 3);
-            let around = [p, sub(p, b), sub(sub(p, b), cc), sub(p, cc)];
-            if around.iter().any(|c| !inside(&space.cells, *c)) {
-                ctx.stats.open_edges += 1;
-                continue;
-            }
-            let cells: [u64; 4] = std::array::from_fn(|i| {
-                let c = around[i];
-                let off = [
-                    (p[0] - c[0]) as u8,
-                    (p[1] - c[1]) as u8,
-                    (p[2] - c[2]) as u8,
-                ];
-                let patch = ctx.topo_of(c).patch[local_edge(a, off)];
-                debug_assert!(patch < MAX_PATCHES, "crossed edge without patch");
-                cell_key(dims, c, patch as u64)
-            });
-            // Faces between consecutive cells: (point, normal axis) of each.
-            let faces = [(p, b), (sub(p, b), cc), (sub(p, cc), b), (p, cc)];
-            let splits: [u64; 4] = std::array::from_fn(|i| {
-                let (fq, n) = faces[i];
-                match ctx.face_split(fq, n) {
-                    Some(diag) => {
-                        let comp = face_component(fq, n, diag, p, q);
-                        cell_key(dims, fq, 4 + 2 * n as u64 + comp)
-                    }
-                    None => NO_VERTEX,
+            for (x, &changes) in mask.iter().enumerate() {
+                if changes == 0 {
+                    continue;
                 }
-            });
-            ctx.stats.quads += 1;
-            piece.quads.push(Quad {
-                edge: edge_id(dims, p, a),
-                cells,
-                splits,
-                front: lq,
-                back: lp,
-            });
+                let p = [x0 + x as i64, y, z];
+                for a in 0..3 {
+                    let mut q = p;
+                    q[a] += 1;
+                    if !inside(&space.points, p) || !inside(&space.points, q) {
+                        continue;
+                    }
+                    let (lp, lq) = (ctx.label(p), ctx.label(q));
+                    if lp == lq {
+                        continue;
+                    }
+                    let (b, cc) = ((a + 1) % 3, (a + 2) % 3);
+                    let around = [p, sub(p, b), sub(sub(p, b), cc), sub(p, cc)];
+                    if around.iter().any(|c| !inside(&space.cells, *c)) {
+                        ctx.stats.open_edges += 1;
+                        continue;
+                    }
+                    let cells: [u64; 4] = std::array::from_fn(|i| {
+                        let c = around[i];
+                        let off = [
+                            (p[0] - c[0]) as u8,
+                            (p[1] - c[1]) as u8,
+                            (p[2] - c[2]) as u8,
+                        ];
+                        let patch = ctx.topo_of(c).patch[local_edge(a, off)];
+                        debug_assert!(patch < MAX_PATCHES, "crossed edge without patch");
+                        cell_key(dims, c, patch as u64)
+                    });
+                    // Faces between consecutive cells: (point, normal axis) of each.
+                    let faces = [(p, b), (sub(p, b), cc), (sub(p, cc), b), (p, cc)];
+                    let splits: [u64; 4] = std::array::from_fn(|i| {
+                        let (fq, n) = faces[i];
+                        match ctx.face_split(fq, n) {
+                            Some(diag) => {
+                                let comp = face_component(fq, n, diag, p, q);
+                                cell_key(dims, fq, 4 + 2 * n as u64 + comp)
+                            }
+                            None => NO_VERTEX,
+                        }
+                    });
+                    ctx.stats.quads += 1;
+                    piece.quads.push(Quad {
+                        edge: edge_id(dims, p, a),
+                        cells,
+                        splits,
+                        front: lq,
+                        back: lp,
+                    });
+                }
+            }
         }
     }
 
@@ -518,10 +628,12 @@ struct Ctx<'a> {
     work: Flat,
     labels: &'a [u8],
     tcells: Flat,
-    topo: &'a [CellTopo],
+    topo_at: &'a [u32],
+    cells: &'a [ActiveCell],
     cross_pts: Flat,
     crossing_at: &'a mut [u32],
     crossings: &'a mut Vec<Crossing>,
+    crossing_slots: &'a mut Vec<usize>,
     field: &'a dyn ImplicitField,
     /// Cells (and edges) this brick owns.
     owned: Extent,
@@ -536,14 +648,17 @@ impl Ctx<'_> {
 
     #[inline]
     fn topo_of(&self, c: [i64; 3]) -> &CellTopo {
-        &self.topo[self.tcells.at(c)]
+        match self.topo_at[self.tcells.at(c)] {
+            NO_CELL => &CellTopo::EMPTY,
+            i => &self.cells[i as usize].topo,
+        }
     }
 
     /// The crossing of edge `(p, p + e_a)`, computed once per brick.
     fn crossing(&mut self, p: [i64; 3], a: usize) -> Crossing {
         let slot = self.cross_pts.at(p) * 3 + a;
         let i = self.crossing_at[slot];
-        if i != u32::MAX {
+        if i != NO_CROSSING {
             return self.crossings[i as usize];
         }
         let mut st = ContourStats::default();
@@ -559,6 +674,7 @@ impl Ctx<'_> {
             self.stats += st;
         }
         self.crossing_at[slot] = self.crossings.len() as u32;
+        self.crossing_slots.push(slot);
         self.crossings.push(x);
         x
     }
@@ -984,40 +1100,6 @@ impl Flat {
     }
 }
 
-/// The points of an extent, x fastest (a plain loop: cheaper than nested `flat_map`s).
-struct Points {
-    e: Extent,
-    next: [i64; 3],
-}
-
-impl Points {
-    fn new(e: &Extent) -> Points {
-        let next = if e.is_empty() { e.max } else { e.min };
-        Points { e: *e, next }
-    }
-}
-
-impl Iterator for Points {
-    type Item = [i64; 3];
-    #[inline]
-    fn next(&mut self) -> Option<[i64; 3]> {
-        if self.next[2] >= self.e.max[2] {
-            return None;
-        }
-        let p = self.next;
-        self.next[0] += 1;
-        if self.next[0] == self.e.max[0] {
-            self.next[0] = self.e.min[0];
-            self.next[1] += 1;
-            if self.next[1] == self.e.max[1] {
-                self.next[1] = self.e.min[1];
-                self.next[2] += 1;
-            }
-        }
-        Some(p)
-    }
-}
-
 #[inline]
 fn inside(e: &Extent, p: [i64; 3]) -> bool {
     p[0] >= e.min[0]
@@ -1043,6 +1125,70 @@ fn sub(p: [i64; 3], axis: usize) -> [i64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A field that records the points it was prepared with and checks every value asked
+    /// against them.
+    struct Prepared {
+        points: std::cell::RefCell<std::collections::HashSet<[i64; 3]>>,
+        calls: std::cell::Cell<u32>,
+        asked: std::cell::Cell<u32>,
+    }
+
+    impl ImplicitField for Prepared {
+        fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
+            assert!(self.points.borrow().contains(&p), "{p:?} was not prepared");
+            self.asked.set(self.asked.get() + 1);
+            Some(j as f32 * 0.1 + (p[0] % 3) as f32 * 0.01)
+        }
+        fn gradient(&self, _: u8, _: [f64; 3]) -> Option<[f64; 3]> {
+            Some([1.0, 0.0, 0.0])
+        }
+        fn prepare(&self, points: &[[i64; 3]]) {
+            self.calls.set(self.calls.get() + 1);
+            self.points.borrow_mut().extend(points.iter().copied());
+        }
+    }
+
+    #[test]
+    fn prepare_is_told_every_grid_point_a_brick_asks_for_before_it_asks() {
+        let dims = [9u64, 7, 6];
+        let volume = Extent::from_dims(dims);
+        let mut seed = 77u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) as u32
+        };
+        let labels: Vec<u8> = (0..volume.len()).map(|_| (rnd() % 3) as u8).collect();
+        let lb = LabelBrick {
+            extent: volume,
+            labels,
+        };
+        let mut scratch = ContourScratch::default();
+        for outside in [Outside::Label(0), Outside::Open] {
+            let params = ContourParams {
+                outside,
+                ..ContourParams::default()
+            };
+            for core in [
+                volume,
+                Extent::new([0, 0, 0], [4, 3, 6]),
+                Extent::new([4, 3, 2], [9, 7, 5]),
+            ] {
+                let f = Prepared {
+                    points: Default::default(),
+                    calls: Default::default(),
+                    asked: Default::default(),
+                };
+                contour_brick(&core, dims, &lb, &f, &params, &mut scratch).unwrap();
+                assert_eq!(f.calls.get(), 1);
+                assert!(f.asked.get() > 0);
+                let fe = field_extent(&core, dims);
+                assert!(f.points.borrow().iter().all(|p| fe.contains(*p)));
+            }
+        }
+    }
 
     #[test]
     fn tables_are_consistent() {

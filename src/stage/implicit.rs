@@ -9,13 +9,27 @@
 //! over the materials whose `f_j` is defined (some point of `P_j` within `R`).
 //!
 //! Distances are physical (`x = p_voxel · spacing`), so anisotropic grids get round
-//! supports. Evaluation scatters: each oriented point adds its weight to the grid points
-//! within `R`, into 8³ tiles allocated only where points are (OpenVDB's sparse leaves), so
-//! a brick costs memory near its interfaces only. Points are applied in ascending `id`
-//! order, and every grid point's sums see exactly the points within `R` of it, so a grid
-//! point's `f_j` is bit-identical in every brick that evaluates it.
+//! supports. The two sides `(p, +n)`, `(p, −n)` of an edge-point (consecutive ids at one
+//! position) share one distance and weight per grid point.
+//!
+//! Two evaluations give the same bits:
+//!
+//! * [`evaluate`] scatters: each oriented point adds its weight to the grid points within
+//!   `R`, into 8³ tiles allocated only where points are (OpenVDB's sparse leaves), so a
+//!   brick costs memory near its interfaces only. For the labels of every grid point.
+//! * [`LazyImplicit`] evaluates where asked: a batch of grid points by a scatter restricted
+//!   to them ([`LazyImplicit::evaluate_at`]), single points by gathering the points within
+//!   `R` (binned by voxel cell), cached. For the contouring, which needs `f` only at the
+//!   ends of crossed grid edges.
+//!
+//! Either way every grid point's sums receive exactly the points within `R` of it, in
+//! ascending `id` order, with the same products, so a grid point's `f_j` is bit-identical in
+//! every brick and every pass that evaluates it. Gradients `∇f_j(x)` (anywhere) sum the
+//! points cell by cell in a fixed spatial order, the same in both.
 
 use crate::grid::Extent;
+use crate::stage::contour::ImplicitField;
+use crate::stage::regions::UNDEFINED;
 
 /// `R = SUPPORT · d` (METHOD.md: support `3d`).
 pub const SUPPORT: f64 = 3.0;
@@ -74,71 +88,125 @@ fn weight(r: f64, big_r: f64, d: f64) -> (f64, f64) {
     (q * q, -2.0 * (big_r - r) / (big_r * r * r * r))
 }
 
+/// Squared distances above `R²·FAR` are beyond the support whatever the rounding of the
+/// square root, so the exact test `√s ≥ R` is only taken below.
+const FAR: f64 = 1.0 + 1e-9;
+
 /// `f_j(x)` and `∇f_j(x)` (per physical unit).
 pub type ValueGradient = (f64, [f64; 3]);
 
-/// `f_j` for every material at the grid points of an extent, stored sparsely.
-pub struct ImplicitBrick {
-    extent: Extent,
-    n: usize,
-    tiles_shape: [i64; 3],
-    /// Per tile: `None` where no point reaches; else `[material][point][num, den]`.
-    tiles: Vec<Option<Box<[f32]>>>,
-    points: PointBins,
-    params: ImplicitParams,
+/// One edge-point's members of the point sets: the points of consecutive ids at one
+/// position (the two sides `(p, +n)`, `(p, −n)`), so distances and weights are computed
+/// once for both. Each material still receives its points in ascending id order.
+#[derive(Clone, Copy, Debug)]
+struct Site {
+    pos: [f64; 3],
+    /// Id of the first member; the second, if any, is `id + 1`.
+    id: u64,
+    normal: [[f64; 3]; 2],
+    material: [u8; 2],
+    members: usize,
+    /// The grid points the scatter reaches from this site, `[lo, hi)` per axis (the
+    /// gather tests the same bounds, so both see exactly the same points).
+    lo: [i64; 3],
+    hi: [i64; 3],
+    /// The voxel cell holding `pos` (`floor`), for binning.
+    cell: [i64; 3],
 }
 
-/// Oriented points binned by voxel cell, for gradient queries.
-struct PointBins {
+/// The grid points `[x0, x1) ⊆ [lo, hi)` of a row that may lie within `R` of site `s`, where
+/// `room = R² − dy² − dz²` (physical) is left for `dx²`: a point or two of slack on either
+/// side (truncation, not `floor`, which is a library call here), the exact test is the
+/// caller's.
+#[inline]
+fn row_span(s: &Site, lo: i64, hi: i64, room: f64, sp: f64) -> (i64, i64) {
+    let h = room.max(0.0).sqrt() / sp;
+    let x0 = ((s.pos[0] - h) as i64 - 2).max(lo);
+    let x1 = ((s.pos[0] + h) as i64 + 3).min(hi);
+    (x0, x1.max(x0))
+}
+
+/// Sites of id-sorted points.
+fn sites_of(points: &[OrientedPoint], params: &ImplicitParams) -> Vec<Site> {
+    let big_r = params.support();
+    let sp = params.spacing;
+    let mut out = Vec::with_capacity(points.len() / 2 + 1);
+    let mut i = 0;
+    while i < points.len() {
+        let p = points[i];
+        let pair = points
+            .get(i + 1)
+            .filter(|q| q.pos == p.pos && q.id == p.id + 1)
+            .copied();
+        i += if pair.is_some() { 2 } else { 1 };
+        let q = pair.unwrap_or(p);
+        out.push(Site {
+            pos: p.pos,
+            id: p.id,
+            normal: [p.normal, q.normal],
+            material: [p.material, q.material],
+            members: 1 + pair.is_some() as usize,
+            lo: std::array::from_fn(|a| (p.pos[a] - big_r / sp[a]).ceil() as i64),
+            hi: std::array::from_fn(|a| (p.pos[a] + big_r / sp[a]).floor() as i64 + 1),
+            cell: std::array::from_fn(|a| p.pos[a].floor() as i64),
+        });
+    }
+    out
+}
+
+/// Sites binned by voxel cell: sorted by cell (x fastest) and id within a cell, with the
+/// first site of every row of cells, so a ball is visited row by row without hashing.
+struct Bins {
     region: Extent,
-    start: Vec<u32>,
-    order: Vec<u32>,
-    points: Vec<OrientedPoint>,
+    /// `row_start[r]..row_start[r + 1]`: the sites of row `r = y + ny·z` of the region.
+    row_start: Vec<u32>,
+    sites: Vec<Site>,
 }
 
-impl PointBins {
-    fn new(points: Vec<OrientedPoint>, region: Extent) -> PointBins {
-        let n = region.len() as usize;
-        let cell = |p: &OrientedPoint| -> Option<usize> {
-            let c: [i64; 3] = std::array::from_fn(|a| p.pos[a].floor() as i64);
-            region.contains(c).then(|| region.offset_of(c))
-        };
-        let mut count = vec![0u32; n + 1];
-        for p in &points {
-            if let Some(c) = cell(p) {
-                count[c + 1] += 1;
-            }
+impl Bins {
+    /// Sites whose cell lies outside `region` are dropped.
+    fn new(sites: &[Site], region: Extent) -> Bins {
+        let s = region.shape();
+        let rows = (s[1] * s[2]) as usize;
+        let mut keyed: Vec<(u64, u32)> = sites
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| region.contains(t.cell))
+            .map(|(i, t)| (region.offset_of(t.cell) as u64, i as u32))
+            .collect();
+        // Equal cells keep ascending id (sites come in id order).
+        keyed.sort_unstable();
+        let mut row_start = vec![0u32; rows + 1];
+        for (k, _) in &keyed {
+            row_start[(k / s[0]) as usize + 1] += 1;
         }
-        for i in 0..n {
-            count[i + 1] += count[i];
+        for r in 0..rows {
+            row_start[r + 1] += row_start[r];
         }
-        let mut fill = count.clone();
-        let mut order = vec![0u32; count[n] as usize];
-        for (i, p) in points.iter().enumerate() {
-            if let Some(c) = cell(p) {
-                order[fill[c] as usize] = i as u32;
-                fill[c] += 1;
-            }
-        }
-        PointBins {
+        Bins {
             region,
-            start: count,
-            order,
-            points,
+            row_start,
+            sites: keyed.into_iter().map(|k| sites[k.1 as usize]).collect(),
         }
     }
 
-    /// Points in the voxel cells of `box_` that may lie within `radius` (physical) of `c`
-    /// (rows of cells wholly farther are skipped), in ascending id order within each cell.
+    /// Sites in the voxel cells of `box_` that may lie within `radius` (physical) of `c`
+    /// (rows of cells wholly farther are skipped), cell by cell (z, y, x order), in
+    /// ascending id order within each cell.
+    #[inline]
     fn visit_ball(
         &self,
         box_: &Extent,
         c: [f64; 3],
         sp: [f64; 3],
         radius: f64,
-        mut f: impl FnMut(&OrientedPoint),
+        mut f: impl FnMut(&Site),
     ) {
         let b = box_.intersect(&self.region);
+        if b.is_empty() {
+            return;
+        }
+        let ny = self.region.shape()[1] as i64;
         // Distance from c to the cell interval [k, k + 1) along an axis, physical.
         let gap =
             |k: i64, a: usize| ((k as f64 - c[a]).max(c[a] - (k + 1) as f64)).max(0.0) * sp[a];
@@ -149,15 +217,171 @@ impl PointBins {
                 if gy * gy + gz * gz >= radius * radius {
                     continue;
                 }
-                for x in b.min[0]..b.max[0] {
-                    let c = self.region.offset_of([x, y, z]);
-                    for &k in &self.order[self.start[c] as usize..self.start[c + 1] as usize] {
-                        f(&self.points[k as usize]);
+                let r = ((y - self.region.min[1]) + ny * (z - self.region.min[2])) as usize;
+                let row = &self.sites[self.row_start[r] as usize..self.row_start[r + 1] as usize];
+                let first = row.partition_point(|t| t.cell[0] < b.min[0]);
+                for t in &row[first..] {
+                    if t.cell[0] >= b.max[0] {
+                        break;
                     }
+                    f(t);
                 }
             }
         }
     }
+
+    /// `f_j` and `∇f_j` of every material at `x` (voxel units) into `out[j]`: the
+    /// quotient rule on the two sums, each material's sums in visit order.
+    fn values_and_gradients(
+        &self,
+        x: [f64; 3],
+        params: &ImplicitParams,
+        acc: &mut Vec<[f64; 8]>,
+        out: &mut Vec<Option<ValueGradient>>,
+    ) {
+        let d = params.d();
+        let big_r = params.support();
+        let sp = params.spacing;
+        let n = params.n_materials;
+        let reach: [f64; 3] = std::array::from_fn(|a| big_r / sp[a]);
+        let box_ = Extent::new(
+            std::array::from_fn(|a| (x[a] - reach[a]).floor() as i64),
+            std::array::from_fn(|a| (x[a] + reach[a]).floor() as i64 + 1),
+        );
+        let far2 = big_r * big_r * FAR;
+        // Per material: num, den, gnum[3], gden[3].
+        acc.clear();
+        acc.resize(n, [0.0; 8]);
+        self.visit_ball(&box_, x, sp, big_r, |p| {
+            let dv: [f64; 3] = std::array::from_fn(|a| (x[a] - p.pos[a]) * sp[a]);
+            let r2 = dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2];
+            if r2 > far2 {
+                return;
+            }
+            let r = r2.sqrt();
+            if r >= big_r {
+                return;
+            }
+            let (w, dw) = weight(r, big_r, d);
+            let rr = r.max(MIN_R_FRACTION * d);
+            let dr: [f64; 3] = std::array::from_fn(|a| dv[a] / rr);
+            for k in 0..p.members {
+                let m = p.material[k] as usize;
+                if m >= n {
+                    continue;
+                }
+                let nk = p.normal[k];
+                let val = nk[0] * dv[0] + nk[1] * dv[1] + nk[2] * dv[2];
+                let s = &mut acc[m];
+                s[0] += w * val;
+                s[1] += w;
+                for a in 0..3 {
+                    s[2 + a] += dw * dr[a] * val + w * nk[a];
+                    s[5 + a] += dw * dr[a];
+                }
+            }
+        });
+        out.clear();
+        out.extend(acc.iter().map(|s| {
+            let (num, den) = (s[0], s[1]);
+            (den > 0.0).then(|| {
+                (
+                    num / den,
+                    std::array::from_fn(|a| (s[2 + a] * den - num * s[5 + a]) / (den * den)),
+                )
+            })
+        }));
+    }
+
+    /// The f32 sums `(num, den)` of every material at grid point `p`, exactly as
+    /// [`evaluate`] scatters them: the same sites (same bounds and distance tests), the
+    /// same products, added in ascending id order. `buf` is scratch.
+    fn sums_at(
+        &self,
+        p: [i64; 3],
+        params: &ImplicitParams,
+        buf: &mut Vec<(u64, u8, f32, f32)>,
+        out: &mut [(f32, f32)],
+    ) {
+        let d = params.d();
+        let big_r = params.support();
+        let r2 = big_r * big_r;
+        let sp = params.spacing;
+        let n = params.n_materials;
+        let x = p.map(|v| v as f64);
+        // One cell more on each side and a slightly larger radius than the scatter's
+        // reach: the bounds tests below decide, the box only has to hold every candidate.
+        let box_ = Extent::new(
+            std::array::from_fn(|a| (x[a] - big_r / sp[a]).floor() as i64 - 1),
+            std::array::from_fn(|a| (x[a] + big_r / sp[a]).floor() as i64 + 2),
+        );
+        let far2 = r2 * FAR;
+        buf.clear();
+        // Rows of cells at least R away hold no site within R (the distances computed from
+        // the sites are no smaller than the gaps computed from the cells).
+        self.visit_ball(&box_, x, sp, big_r, |s| {
+            if (0..3).any(|a| p[a] < s.lo[a] || p[a] >= s.hi[a]) {
+                return;
+            }
+            let dz = (x[2] - s.pos[2]) * sp[2];
+            let dy = (x[1] - s.pos[1]) * sp[1];
+            if dy * dy + dz * dz >= r2 {
+                return;
+            }
+            let dx = (x[0] - s.pos[0]) * sp[0];
+            let rr = dx * dx + dy * dy + dz * dz;
+            if rr > far2 {
+                return;
+            }
+            let r = rr.sqrt();
+            if r >= big_r {
+                return;
+            }
+            let (w, _) = weight(r, big_r, d);
+            for k in 0..s.members {
+                let m = s.material[k];
+                if m as usize >= n {
+                    continue;
+                }
+                let nk = s.normal[k];
+                let val = nk[0] * dx + nk[1] * dy + nk[2] * dz;
+                buf.push((s.id + k as u64, m, (w * val) as f32, w as f32));
+            }
+        });
+        // Cells are visited in space order; the sums need id order.
+        buf.sort_unstable_by_key(|c| c.0);
+        out.fill((0.0, 0.0));
+        for &(_, m, num, den) in buf.iter() {
+            let o = &mut out[m as usize];
+            o.0 += num;
+            o.1 += den;
+        }
+    }
+}
+
+/// The region a brick's gradient queries can reach: every cell within `R` of `extent`.
+fn bins_region(extent: &Extent, params: &ImplicitParams) -> Extent {
+    let big_r = params.support();
+    extent.pad_by(std::array::from_fn(|a| {
+        (big_r / params.spacing[a]).ceil() as u64 + 1
+    }))
+}
+
+const NO_TILE: u32 = u32::MAX;
+
+/// `f_j` for every material at the grid points of an extent, stored sparsely.
+pub struct ImplicitBrick {
+    extent: Extent,
+    n: usize,
+    tiles_shape: [i64; 3],
+    /// Per tile: [`NO_TILE`] where no point reaches, else its place in `pool`.
+    tile_at: Vec<u32>,
+    /// Tiles of `[material][point][num, den]`.
+    pool: Vec<f32>,
+    sites: Vec<Site>,
+    /// Built on the first gradient query.
+    bins: std::sync::OnceLock<Bins>,
+    params: ImplicitParams,
 }
 
 /// Evaluates every `f_j` at the grid points of `extent`. `points` must hold every oriented
@@ -169,78 +393,78 @@ pub fn evaluate(
     params: &ImplicitParams,
 ) -> ImplicitBrick {
     points.sort_by_key(|p| p.id);
+    let sites = sites_of(&points, params);
+    drop(points);
     let n = params.n_materials;
     let d = params.d();
     let big_r = params.support();
+    let r2 = big_r * big_r;
     let sp = params.spacing;
-    let reach: [i64; 3] = std::array::from_fn(|a| (big_r / sp[a]).ceil() as i64);
-    let tiles_shape: [i64; 3] =
-        std::array::from_fn(|a| (extent.shape()[a] as i64 + TILE - 1) / TILE);
-    let mut tiles: Vec<Option<Box<[f32]>>> =
-        vec![None; (tiles_shape[0] * tiles_shape[1] * tiles_shape[2]) as usize];
-    // Points come in pairs at one position (the two sides of an edge-point, ids 2k and
-    // 2k+1): the weights are computed once per pair. Each material's sums still receive
-    // their points in ascending id order, so the result is the same as one at a time.
-    let mut i = 0;
-    while i < points.len() {
-        let p = points[i];
-        let pair = points
-            .get(i + 1)
-            .filter(|q| q.pos == p.pos && q.id == p.id + 1)
-            .copied();
-        i += if pair.is_some() { 2 } else { 1 };
-        let members: [Option<OrientedPoint>; 2] = [Some(p), pair];
-        if members.iter().flatten().all(|q| q.material as usize >= n) {
+    let ts: [i64; 3] = std::array::from_fn(|a| (extent.shape()[a] as i64 + TILE - 1) / TILE);
+    let mut tile_at = vec![NO_TILE; (ts[0] * ts[1] * ts[2]) as usize];
+    let stride = n * TILE_LEN * 2;
+    let mut pool: Vec<f32> = Vec::new();
+    let far2 = r2 * FAR;
+    // Sites in ascending id: each grid point's sums receive their points in id order.
+    for s in &sites {
+        if s.material[..s.members].iter().all(|&m| m as usize >= n) {
             continue;
         }
-        let lo: [i64; 3] =
-            std::array::from_fn(|a| ((p.pos[a] - big_r / sp[a]).ceil() as i64).max(extent.min[a]));
-        let hi: [i64; 3] = std::array::from_fn(|a| {
-            ((p.pos[a] + big_r / sp[a]).floor() as i64 + 1).min(extent.max[a])
-        });
+        let lo: [i64; 3] = std::array::from_fn(|a| s.lo[a].max(extent.min[a]));
+        let hi: [i64; 3] = std::array::from_fn(|a| s.hi[a].min(extent.max[a]));
         for z in lo[2]..hi[2] {
-            let dz = (z as f64 - p.pos[2]) * sp[2];
+            let dz = (z as f64 - s.pos[2]) * sp[2];
+            let lz = z - extent.min[2];
             for y in lo[1]..hi[1] {
-                let dy = (y as f64 - p.pos[1]) * sp[1];
-                if dy * dy + dz * dz >= big_r * big_r {
+                let dy = (y as f64 - s.pos[1]) * sp[1];
+                if dy * dy + dz * dz >= r2 {
                     continue;
                 }
-                for x in lo[0]..hi[0] {
-                    let dx = (x as f64 - p.pos[0]) * sp[0];
-                    let r = (dx * dx + dy * dy + dz * dz).sqrt();
+                let ly = y - extent.min[1];
+                let trow = ts[0] * ((ly / TILE) + ts[1] * (lz / TILE));
+                let orow = TILE * ((ly % TILE) + TILE * (lz % TILE));
+                let (x0, x1) = row_span(s, lo[0], hi[0], r2 - (dy * dy + dz * dz), sp[0]);
+                for x in x0..x1 {
+                    let dx = (x as f64 - s.pos[0]) * sp[0];
+                    let rr = dx * dx + dy * dy + dz * dz;
+                    if rr > far2 {
+                        continue;
+                    }
+                    let r = rr.sqrt();
                     if r >= big_r {
                         continue;
                     }
                     let (w, _) = weight(r, big_r, d);
-                    let l: [i64; 3] = [x - extent.min[0], y - extent.min[1], z - extent.min[2]];
-                    let t = (l[0] / TILE
-                        + tiles_shape[0] * (l[1] / TILE + tiles_shape[1] * (l[2] / TILE)))
-                        as usize;
-                    let tile = tiles[t]
-                        .get_or_insert_with(|| vec![0f32; n * TILE_LEN * 2].into_boxed_slice());
-                    let o =
-                        ((l[0] % TILE) + TILE * ((l[1] % TILE) + TILE * (l[2] % TILE))) as usize;
-                    for q in members.iter().flatten() {
-                        let m = q.material as usize;
+                    let lx = x - extent.min[0];
+                    let t = (trow + lx / TILE) as usize;
+                    if tile_at[t] == NO_TILE {
+                        tile_at[t] = (pool.len() / stride) as u32;
+                        pool.resize(pool.len() + stride, 0.0);
+                    }
+                    let base = tile_at[t] as usize * stride + 2 * (orow + lx % TILE) as usize;
+                    for k in 0..s.members {
+                        let m = s.material[k] as usize;
                         if m >= n {
                             continue;
                         }
-                        let val = q.normal[0] * dx + q.normal[1] * dy + q.normal[2] * dz;
-                        let k = 2 * (m * TILE_LEN + o);
-                        tile[k] += (w * val) as f32;
-                        tile[k + 1] += w as f32;
+                        let nk = s.normal[k];
+                        let val = nk[0] * dx + nk[1] * dy + nk[2] * dz;
+                        let i = base + 2 * m * TILE_LEN;
+                        pool[i] += (w * val) as f32;
+                        pool[i + 1] += w as f32;
                     }
                 }
             }
         }
     }
-    let region = extent.pad_by(std::array::from_fn(|a| reach[a] as u64 + 1));
     ImplicitBrick {
         extent: *extent,
         n,
-        tiles_shape,
-        tiles,
-        points: PointBins::new(points, region),
+        tiles_shape: ts,
+        tile_at,
+        pool,
+        sites,
+        bins: std::sync::OnceLock::new(),
         params: params.clone(),
     }
 }
@@ -256,7 +480,12 @@ impl ImplicitBrick {
         let t = (l[0] / TILE
             + self.tiles_shape[0] * (l[1] / TILE + self.tiles_shape[1] * (l[2] / TILE)))
             as usize;
-        let tile = self.tiles[t].as_ref()?;
+        let at = self.tile_at[t];
+        if at == NO_TILE {
+            return None;
+        }
+        let stride = self.n * TILE_LEN * 2;
+        let tile = &self.pool[at as usize * stride..(at as usize + 1) * stride];
         let o = ((l[0] % TILE) + TILE * ((l[1] % TILE) + TILE * (l[2] % TILE))) as usize;
         Some((tile, o))
     }
@@ -279,17 +508,40 @@ impl ImplicitBrick {
     /// `l(p) = argmax_j f_j(p)` over the defined `f_j` (ties: the lower material).
     pub fn label(&self, p: [i64; 3]) -> Option<u8> {
         let (tile, o) = self.tile_of(p)?;
-        let mut best: Option<(u8, f32)> = None;
-        for j in 0..self.n {
-            let k = 2 * (j * TILE_LEN + o);
-            if tile[k + 1] > 0.0 {
-                let v = tile[k] / tile[k + 1];
-                if best.is_none_or(|(_, b)| v > b) {
-                    best = Some((j as u8, v));
+        argmax(tile, o, self.n)
+    }
+
+    /// [`Self::label`] of every grid point of the extent (x fastest), [`UNDEFINED`] where
+    /// no `f_j` is defined; tiles no point reaches are skipped whole.
+    pub fn labels(&self) -> Vec<u8> {
+        let s = self.extent.shape().map(|v| v as i64);
+        let mut out = vec![UNDEFINED; (s[0] * s[1] * s[2]) as usize];
+        let ts = self.tiles_shape;
+        let stride = self.n * TILE_LEN * 2;
+        for tz in 0..ts[2] {
+            for ty in 0..ts[1] {
+                for tx in 0..ts[0] {
+                    let at = self.tile_at[(tx + ts[0] * (ty + ts[1] * tz)) as usize];
+                    if at == NO_TILE {
+                        continue;
+                    }
+                    let tile = &self.pool[at as usize * stride..(at as usize + 1) * stride];
+                    let (x0, y0, z0) = (tx * TILE, ty * TILE, tz * TILE);
+                    for z in z0..(z0 + TILE).min(s[2]) {
+                        for y in y0..(y0 + TILE).min(s[1]) {
+                            let row = (s[0] * (y + s[1] * z)) as usize;
+                            let orow = (TILE * ((y - y0) + TILE * (z - z0))) as usize;
+                            for x in x0..(x0 + TILE).min(s[0]) {
+                                if let Some(l) = argmax(tile, orow + (x - x0) as usize, self.n) {
+                                    out[row + x as usize] = l;
+                                }
+                            }
+                        }
+                    }
                 }
             }
         }
-        best.map(|b| b.0)
+        out
     }
 
     /// `f_j` and `∇f_j` (per physical unit) at any point `x` in voxel units, from the points
@@ -303,49 +555,342 @@ impl ImplicitBrick {
     /// [`Self::value_and_gradient`] of every material at once (one visit of the points),
     /// into `out[j]`. Each material's sums see its points in the same order as one at a time.
     pub fn values_and_gradients(&self, x: [f64; 3], out: &mut Vec<Option<ValueGradient>>) {
+        let bins = self
+            .bins
+            .get_or_init(|| Bins::new(&self.sites, bins_region(&self.extent, &self.params)));
+        bins.values_and_gradients(x, &self.params, &mut Vec::new(), out);
+    }
+}
+
+/// The label of tile offset `o`: argmax over the defined materials, ties to the lower.
+#[inline]
+fn argmax(tile: &[f32], o: usize, n: usize) -> Option<u8> {
+    let mut best: Option<(u8, f32)> = None;
+    for j in 0..n {
+        let k = 2 * (j * TILE_LEN + o);
+        if tile[k + 1] > 0.0 {
+            let v = tile[k] / tile[k + 1];
+            if best.is_none_or(|(_, b)| v > b) {
+                best = Some((j as u8, v));
+            }
+        }
+    }
+    best.map(|b| b.0)
+}
+
+/// The set bits of `[x0, x1)` in a row bitset, ascending.
+struct Bits<'a> {
+    row: &'a [u64],
+    word: usize,
+    cur: u64,
+    end: i64,
+}
+
+impl Bits<'_> {
+    #[inline]
+    fn next(&mut self) -> Option<i64> {
+        loop {
+            if self.cur != 0 {
+                let b = self.cur.trailing_zeros() as i64;
+                self.cur &= self.cur - 1;
+                let x = self.word as i64 * 64 + b;
+                return (x < self.end).then_some(x);
+            }
+            self.word += 1;
+            if self.word >= self.row.len() || self.word as i64 * 64 >= self.end {
+                return None;
+            }
+            self.cur = self.row[self.word];
+        }
+    }
+}
+
+#[inline]
+fn bits_in(row: &[u64], x0: i64, x1: i64) -> Bits<'_> {
+    if x1 <= x0 {
+        return Bits {
+            row,
+            word: row.len(),
+            cur: 0,
+            end: x1,
+        };
+    }
+    let word = (x0 / 64) as usize;
+    Bits {
+        row,
+        word,
+        cur: row[word] & (!0u64 << (x0 % 64)),
+        end: x1,
+    }
+}
+
+/// Edge of the cache tiles of [`LazyImplicit`] (4³ points: a surface touches few).
+const LAZY_TILE: i64 = 4;
+const LAZY_TILE_LEN: usize = (LAZY_TILE * LAZY_TILE * LAZY_TILE) as usize;
+/// Cache marks (f32 bit patterns no quotient of the sums produces: NaN payloads).
+const NOT_COMPUTED: u32 = 0x7fc0_dead;
+const NOT_DEFINED: u32 = 0x7fc0_beef;
+const PENDING: u32 = 0x7fc0_f00d;
+
+/// `f_j` evaluated lazily: at a grid point only when asked (by gathering the points within
+/// `R` of it; all materials at once, cached), and `∇f_j` at any point. Values are
+/// bit-identical to [`evaluate`]'s at the same grid point, and gradients to
+/// [`ImplicitBrick::values_and_gradients`], so a brick may take its labels from one pass and
+/// its crossings from another. Contouring needs `f` only at the ends of crossed edges, a
+/// small part of a brick's grid points.
+pub struct LazyImplicit {
+    extent: Extent,
+    params: ImplicitParams,
+    bins: Bins,
+    /// `bins.sites` in ascending id order (positions in `bins.sites`).
+    by_id: Vec<u32>,
+    cache: std::cell::RefCell<LazyCache>,
+}
+
+struct LazyCache {
+    tiles_shape: [i64; 3],
+    tile_at: Vec<u32>,
+    /// Per tile: `[point][material]` as f32 bits, or the marks.
+    pool: Vec<u32>,
+    buf: Vec<(u64, u8, f32, f32)>,
+    sums: Vec<(f32, f32)>,
+    acc: Vec<[f64; 8]>,
+    /// Per pool slot, the `(num, den)` of a batch being scattered.
+    batch: Vec<(f32, f32)>,
+    pending: Vec<usize>,
+    bits: Vec<u64>,
+    last_at: Option<[u64; 3]>,
+    last: Vec<Option<ValueGradient>>,
+    gathered: u64,
+    scattered: u64,
+}
+
+impl LazyCache {
+    /// The pool slot of grid point `l` (extent-relative), its tile allocated if need be.
+    #[inline]
+    fn slot(&mut self, l: [i64; 3], n: usize) -> usize {
+        let ts = self.tiles_shape;
+        let t =
+            (l[0] / LAZY_TILE + ts[0] * (l[1] / LAZY_TILE + ts[1] * (l[2] / LAZY_TILE))) as usize;
+        let stride = n * LAZY_TILE_LEN;
+        if self.tile_at[t] == NO_TILE {
+            self.tile_at[t] = (self.pool.len() / stride) as u32;
+            self.pool.resize(self.pool.len() + stride, NOT_COMPUTED);
+        }
+        let o = ((l[0] % LAZY_TILE)
+            + LAZY_TILE * ((l[1] % LAZY_TILE) + LAZY_TILE * (l[2] % LAZY_TILE)))
+            as usize;
+        self.tile_at[t] as usize * stride + o * n
+    }
+}
+
+impl LazyImplicit {
+    /// `points` must hold every oriented point within `R` of the grid points of `extent`
+    /// (those with voxels in `extent.pad_by(reach)`), as for [`evaluate`]; values are
+    /// given at the grid points of `extent` (`None` outside), gradients anywhere within
+    /// `extent`'s cells.
+    pub fn new(mut points: Vec<OrientedPoint>, extent: &Extent, params: &ImplicitParams) -> Self {
+        points.sort_by_key(|p| p.id);
+        let sites = sites_of(&points, params);
+        drop(points);
+        let bins = Bins::new(&sites, bins_region(extent, params));
+        let mut by_id: Vec<u32> = (0..bins.sites.len() as u32).collect();
+        by_id.sort_unstable_by_key(|&i| bins.sites[i as usize].id);
+        let ts: [i64; 3] =
+            std::array::from_fn(|a| (extent.shape()[a] as i64 + LAZY_TILE - 1) / LAZY_TILE);
+        LazyImplicit {
+            extent: *extent,
+            params: params.clone(),
+            bins,
+            by_id,
+            cache: std::cell::RefCell::new(LazyCache {
+                tiles_shape: ts,
+                tile_at: vec![NO_TILE; (ts[0] * ts[1] * ts[2]) as usize],
+                pool: Vec::new(),
+                buf: Vec::new(),
+                sums: vec![(0.0, 0.0); params.n_materials],
+                acc: Vec::new(),
+                batch: Vec::new(),
+                pending: Vec::new(),
+                bits: Vec::new(),
+                last_at: None,
+                last: Vec::new(),
+                gathered: 0,
+                scattered: 0,
+            }),
+        }
+    }
+
+    /// `f_j` at grid point `p` (physical units), `None` where undefined or outside the extent.
+    pub fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
+        let n = self.params.n_materials;
+        if j as usize >= n || !self.extent.contains(p) {
+            return None;
+        }
+        let mut guard = self.cache.borrow_mut();
+        let c = &mut *guard;
+        let l: [i64; 3] = std::array::from_fn(|a| p[a] - self.extent.min[a]);
+        let slot = c.slot(l, n);
+        if c.pool[slot] == NOT_COMPUTED {
+            self.bins.sums_at(p, &self.params, &mut c.buf, &mut c.sums);
+            for (m, &(num, den)) in c.sums.iter().enumerate() {
+                c.pool[slot + m] = if den > 0.0 {
+                    (num / den).to_bits()
+                } else {
+                    NOT_DEFINED
+                };
+            }
+            c.gathered += 1;
+        }
+        let v = c.pool[slot + j as usize];
+        (v != NOT_DEFINED).then(|| f32::from_bits(v))
+    }
+
+    /// Evaluates `f` at the grid points given (those of the extent not yet evaluated) in one
+    /// scatter of the sites in ascending id order over just those points — the sums of
+    /// [`evaluate`], without its work at every other grid point.
+    pub fn evaluate_at(&self, points: &[[i64; 3]]) {
+        let n = self.params.n_materials;
+        let mut guard = self.cache.borrow_mut();
+        let c = &mut *guard;
+        c.pending.clear();
+        for p in points {
+            if !self.extent.contains(*p) {
+                continue;
+            }
+            let l: [i64; 3] = std::array::from_fn(|a| p[a] - self.extent.min[a]);
+            let slot = c.slot(l, n);
+            if c.pool[slot] == NOT_COMPUTED {
+                c.pool[slot] = PENDING;
+                c.pending.push(slot);
+            }
+        }
+        if c.pending.is_empty() {
+            return;
+        }
+        // Per row of the extent, a bit per pending point: rows without any are skipped.
+        let es = self.extent.shape().map(|v| v as usize);
+        let words = es[0].div_ceil(64);
+        c.bits.clear();
+        c.bits.resize(words * es[1] * es[2], 0);
+        for p in points {
+            if !self.extent.contains(*p) {
+                continue;
+            }
+            let l: [usize; 3] = std::array::from_fn(|a| (p[a] - self.extent.min[a]) as usize);
+            c.bits[words * (l[1] + es[1] * l[2]) + l[0] / 64] |= 1 << (l[0] % 64);
+        }
+        c.batch.clear();
+        c.batch.resize(c.pool.len(), (0.0, 0.0));
         let d = self.params.d();
         let big_r = self.params.support();
+        let r2 = big_r * big_r;
         let sp = self.params.spacing;
-        let reach: [f64; 3] = std::array::from_fn(|a| big_r / sp[a]);
-        let box_ = Extent::new(
-            std::array::from_fn(|a| (x[a] - reach[a]).floor() as i64),
-            std::array::from_fn(|a| (x[a] + reach[a]).floor() as i64 + 1),
-        );
-        let n = self.n;
-        // Per material: num, den, gnum[3], gden[3].
-        let mut acc = vec![[0.0f64; 8]; n];
-        self.points.visit_ball(&box_, x, sp, big_r, |p| {
-            let m = p.material as usize;
-            if m >= n {
-                return;
+        let e = self.extent;
+        let far2 = r2 * FAR;
+        let ts = c.tiles_shape;
+        let stride = n * LAZY_TILE_LEN;
+        for &i in &self.by_id {
+            let s = &self.bins.sites[i as usize];
+            let lo: [i64; 3] = std::array::from_fn(|a| s.lo[a].max(e.min[a]));
+            let hi: [i64; 3] = std::array::from_fn(|a| s.hi[a].min(e.max[a]));
+            for z in lo[2]..hi[2] {
+                let dz = (z as f64 - s.pos[2]) * sp[2];
+                let lz = z - e.min[2];
+                for y in lo[1]..hi[1] {
+                    let dy = (y as f64 - s.pos[1]) * sp[1];
+                    if dy * dy + dz * dz >= r2 {
+                        continue;
+                    }
+                    let ly = y - e.min[1];
+                    let row = &c.bits[words * (ly + es[1] as i64 * lz) as usize..][..words];
+                    let mut mask = bits_in(row, lo[0] - e.min[0], hi[0] - e.min[0]);
+                    let trow = ts[0] * (ly / LAZY_TILE + ts[1] * (lz / LAZY_TILE));
+                    let orow = LAZY_TILE * ((ly % LAZY_TILE) + LAZY_TILE * (lz % LAZY_TILE));
+                    while let Some(lx) = mask.next() {
+                        let x = lx + e.min[0];
+                        let at = c.tile_at[(trow + lx / LAZY_TILE) as usize];
+                        let slot = at as usize * stride + (orow + lx % LAZY_TILE) as usize * n;
+                        debug_assert_eq!(c.pool[slot], PENDING);
+                        let dx = (x as f64 - s.pos[0]) * sp[0];
+                        let rr = dx * dx + dy * dy + dz * dz;
+                        if rr > far2 {
+                            continue;
+                        }
+                        let r = rr.sqrt();
+                        if r >= big_r {
+                            continue;
+                        }
+                        let (w, _) = weight(r, big_r, d);
+                        for k in 0..s.members {
+                            let m = s.material[k] as usize;
+                            if m >= n {
+                                continue;
+                            }
+                            let nk = s.normal[k];
+                            let val = nk[0] * dx + nk[1] * dy + nk[2] * dz;
+                            let b = &mut c.batch[slot + m];
+                            b.0 += (w * val) as f32;
+                            b.1 += w as f32;
+                        }
+                    }
+                }
             }
-            let dv: [f64; 3] = std::array::from_fn(|a| (x[a] - p.pos[a]) * sp[a]);
-            let r = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
-            if r >= big_r {
-                return;
+        }
+        for &slot in &c.pending {
+            for m in 0..n {
+                let (num, den) = c.batch[slot + m];
+                c.pool[slot + m] = if den > 0.0 {
+                    (num / den).to_bits()
+                } else {
+                    NOT_DEFINED
+                };
             }
-            let (w, dw) = weight(r, big_r, d);
-            let val = p.normal[0] * dv[0] + p.normal[1] * dv[1] + p.normal[2] * dv[2];
-            let s = &mut acc[m];
-            s[0] += w * val;
-            s[1] += w;
-            let rr = r.max(MIN_R_FRACTION * d);
-            for a in 0..3 {
-                let dr = dv[a] / rr;
-                s[2 + a] += dw * dr * val + w * p.normal[a];
-                s[5 + a] += dw * dr;
-            }
-        });
-        out.clear();
-        out.extend(acc.iter().map(|s| {
-            let (num, den) = (s[0], s[1]);
-            (den > 0.0).then(|| {
-                (
-                    num / den,
-                    std::array::from_fn(|a| (s[2 + a] * den - num * s[5 + a]) / (den * den)),
-                )
-            })
-        }));
+        }
+        c.scattered += c.pending.len() as u64;
+    }
+
+    /// `f_j` and `∇f_j` (per physical unit) of every material at `x` (voxel units), into
+    /// `out[j]`; bit-identical to [`ImplicitBrick::values_and_gradients`].
+    pub fn values_and_gradients(&self, x: [f64; 3], out: &mut Vec<Option<ValueGradient>>) {
+        let mut c = self.cache.borrow_mut();
+        self.bins
+            .values_and_gradients(x, &self.params, &mut c.acc, out);
+    }
+
+    /// Grid points evaluated so far: `(by the scatter of evaluate_at, one by one)`.
+    pub fn evaluated(&self) -> (u64, u64) {
+        let c = self.cache.borrow();
+        (c.scattered, c.gathered)
+    }
+}
+
+impl ImplicitField for LazyImplicit {
+    fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
+        LazyImplicit::value(self, j, p)
+    }
+
+    fn prepare(&self, points: &[[i64; 3]]) {
+        self.evaluate_at(points);
+    }
+
+    /// Per voxel (the physical gradient times the spacing). The contouring asks for `∇f_j1`
+    /// and `∇f_j2` at each crossing in turn: the last point's gradients are kept.
+    fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]> {
+        let key = x.map(f64::to_bits);
+        let mut guard = self.cache.borrow_mut();
+        let c = &mut *guard;
+        if c.last_at != Some(key) {
+            c.last_at = Some(key);
+            self.bins
+                .values_and_gradients(x, &self.params, &mut c.acc, &mut c.last);
+        }
+        let sp = self.params.spacing;
+        c.last
+            .get(j as usize)
+            .copied()
+            .flatten()
+            .map(|(_, g)| std::array::from_fn(|a| g[a] * sp[a]))
     }
 }
 
@@ -464,6 +1009,179 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Random edge-points as the pipeline makes them (pairs at one position, ids 2k and
+    /// 2k+1, the two sides' materials differing), some lone points, and a material out of
+    /// range.
+    fn random_points(count: u64, size: f64, seed: u64) -> Vec<OrientedPoint> {
+        let mut s = seed;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pts = Vec::new();
+        for k in 0..count {
+            // Some positions on grid points and on cell faces (the capped weight, the
+            // bounds of the scatter).
+            let pos: [f64; 3] = std::array::from_fn(|_| match (rnd() * 8.0) as u32 {
+                0 => (rnd() * size).floor(),
+                1 => (rnd() * size).floor() + 0.5,
+                _ => rnd() * size,
+            });
+            let v = [rnd() - 0.5, rnd() - 0.5, rnd() - 0.5];
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            let n = v.map(|c| c / l);
+            let a = (rnd() * 3.0) as u8;
+            let b = (a + 1 + (rnd() * 2.0) as u8) % 3;
+            pts.push(OrientedPoint {
+                id: 2 * k,
+                pos,
+                normal: n,
+                material: a,
+            });
+            match (rnd() * 10.0) as u32 {
+                0 => {} // a lone point
+                1 => pts.push(OrientedPoint {
+                    id: 2 * k + 1,
+                    pos,
+                    normal: n.map(|c| -c),
+                    material: 7, // beyond n_materials: ignored
+                }),
+                _ => pts.push(OrientedPoint {
+                    id: 2 * k + 1,
+                    pos,
+                    normal: n.map(|c| -c),
+                    material: b,
+                }),
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn the_lazy_field_is_bit_identical_to_the_scatter_at_every_grid_point() {
+        for (spacing, seed) in [([1.0; 3], 5), ([0.9, 1.0, 1.35], 6)] {
+            let params = ImplicitParams {
+                spacing,
+                n_materials: 3,
+            };
+            let pts = random_points(500, 22.0, seed);
+            let e = Extent::new([2, 1, 3], [19, 21, 17]);
+            let region = e.pad_by(params.reach());
+            let mine: Vec<OrientedPoint> = pts
+                .iter()
+                .filter(|p| region.contains(p.pos.map(|c| c.floor() as i64)))
+                .copied()
+                .collect();
+            let scatter = evaluate(mine.clone(), &e, &params);
+            // One by one (gathers) in one field, all at once (scatter) in another, with
+            // repeats and points outside the extent in the list.
+            let gather = LazyImplicit::new(mine.clone(), &e, &params);
+            let mut some: Vec<[i64; 3]> = e.pad_by([1; 3]).points().collect();
+            some.reverse();
+            some.extend(e.points().step_by(3));
+            let batch = LazyImplicit::new(mine.clone(), &e, &params);
+            batch.evaluate_at(&some);
+            assert_eq!(batch.evaluated(), (e.len(), 0));
+            let mut defined = 0;
+            for p in e.points() {
+                for j in 0..4u8 {
+                    let want = scatter.value(j, p).map(f32::to_bits);
+                    assert_eq!(gather.value(j, p).map(f32::to_bits), want, "{p:?} {j}");
+                    assert_eq!(batch.value(j, p).map(f32::to_bits), want, "{p:?} {j}");
+                    defined += want.is_some() as u32;
+                }
+            }
+            assert!(defined > 1000, "{defined}");
+            assert_eq!(gather.evaluated(), (0, e.len()));
+            assert_eq!(batch.evaluated(), (e.len(), 0), "nothing evaluated twice");
+            assert_eq!(gather.value(0, e.max), None, "outside the extent");
+            // Gradients anywhere in the extent's cells.
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            for (k, p) in e.points().enumerate().step_by(7) {
+                let x = p.map(|c| c as f64 + 0.37 * ((k % 3) as f64));
+                scatter.values_and_gradients(x, &mut a);
+                gather.values_and_gradients(x, &mut b);
+                let bits = |v: &Vec<Option<ValueGradient>>| -> Vec<Option<[u64; 4]>> {
+                    v.iter()
+                        .map(|o| {
+                            o.map(|(f, g)| {
+                                [f.to_bits(), g[0].to_bits(), g[1].to_bits(), g[2].to_bits()]
+                            })
+                        })
+                        .collect()
+                };
+                assert_eq!(bits(&a), bits(&b), "{x:?}");
+                for j in 0..3u8 {
+                    let g = ImplicitField::gradient(&gather, j, x);
+                    let want = a[j as usize].map(|(_, g)| [0, 1, 2].map(|i| g[i] * spacing[i]));
+                    assert_eq!(g, want);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn scattered_values_match_the_formula_summed_directly() {
+        let params = ImplicitParams {
+            spacing: [1.0, 1.2, 0.8],
+            n_materials: 3,
+        };
+        let pts = random_points(300, 16.0, 11);
+        let e = Extent::new([0, 0, 0], [16, 14, 18]);
+        let f = evaluate(pts.clone(), &e, &params);
+        let big_r = params.support();
+        let d = params.d();
+        for p in e.points() {
+            for j in 0..3u8 {
+                let (mut num, mut den) = (0.0f64, 0.0f64);
+                for q in pts.iter().filter(|q| q.material == j) {
+                    let dv: [f64; 3] =
+                        std::array::from_fn(|a| (p[a] as f64 - q.pos[a]) * params.spacing[a]);
+                    let r = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
+                    if r < big_r {
+                        let rr = r.max(MIN_R_FRACTION * d);
+                        let w = ((big_r - rr) / (big_r * rr)).powi(2);
+                        num +=
+                            w * (q.normal[0] * dv[0] + q.normal[1] * dv[1] + q.normal[2] * dv[2]);
+                        den += w;
+                    }
+                }
+                match f.value(j, p) {
+                    None => assert_eq!(den, 0.0, "{p:?} {j}"),
+                    Some(v) => {
+                        let want = num / den;
+                        assert!(
+                            (v as f64 - want).abs() < 1e-3 * (1.0 + want.abs()),
+                            "{p:?} {j}: {v} vs {want}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn labels_of_the_extent_are_the_label_of_every_grid_point() {
+        let params = ImplicitParams {
+            spacing: [1.0; 3],
+            n_materials: 3,
+        };
+        // An extent whose shape is no multiple of the tile, sparsely covered.
+        let e = Extent::new([-3, 2, 1], [27, 13, 30]);
+        let f = evaluate(random_points(60, 30.0, 3), &e, &params);
+        let labels = f.labels();
+        assert_eq!(labels.len() as u64, e.len());
+        let mut seen = [0usize; 4];
+        for (k, p) in e.points().enumerate() {
+            let want = f.label(p).unwrap_or(UNDEFINED);
+            assert_eq!(labels[k], want, "{p:?}");
+            seen[(want as usize).min(3)] += 1;
+        }
+        assert!(seen.iter().all(|&c| c > 0), "{seen:?}");
     }
 
     #[test]

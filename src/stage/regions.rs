@@ -6,31 +6,96 @@
 //! region's mean CT value.
 //!
 //! Regions cross bricks, so this is a global connected-component problem solved in two
-//! steps: [`local_regions`] over one brick's core (a pure function) keeps only the core's
-//! one-point-thick boundary shell; [`resolve`] unites the regions of face-adjacent bricks
-//! through their shells, keyed by 64-bit global point index, and decides every region's
-//! label. Component numbering is a pure function of the core's labels, so a later pass
-//! that recomputes the same labels recomputes the same components.
+//! steps: [`local_regions`] over one brick's core (a pure function) codes the core's labels
+//! as runs along x ([`RunLabels`]), undefined runs carrying their component; [`resolve`]
+//! unites the regions of face-adjacent bricks through the runs of their facing rows and
+//! decides every region's label; [`final_labels`] reads the finished labels of any box
+//! from the bricks' runs. Everything works on runs, not points: a core is mostly one
+//! undefined region, and its runs are few. Component numbering (scan order of a component's
+//! first point) is a pure function of the core's labels.
 
-use crate::grid::{BrickGrid, Extent, global_index};
+use crate::grid::{BrickGrid, Extent};
 
 /// A grid point where no `f_j` is defined.
 pub const UNDEFINED: u8 = 255;
+
+/// Codes of [`RunLabels`] from this value up are components (`code − COMPONENT`).
+pub const COMPONENT: u32 = 256;
+
+/// A core's labels, run-length coded along x: per row `(y, z)` its maximal runs of one
+/// code, in x order. A code below [`COMPONENT`] is a label; from it up, the component
+/// `code − COMPONENT` of undefined points.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunLabels {
+    core: Extent,
+    /// `row_start[r]..row_start[r + 1]`: the runs of row `r = y + ny·z` (core-relative).
+    row_start: Vec<usize>,
+    /// `(start x relative to the core, code)`; a run ends where the next one starts.
+    runs: Vec<(u32, u32)>,
+}
+
+impl RunLabels {
+    pub fn core(&self) -> &Extent {
+        &self.core
+    }
+
+    /// Number of runs (a measure of the memory held: 8 bytes each).
+    pub fn len(&self) -> usize {
+        self.runs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.runs.is_empty()
+    }
+
+    /// The runs of core-relative row `(y, z)`.
+    #[inline]
+    fn row(&self, y: usize, z: usize) -> &[(u32, u32)] {
+        let r = y + self.core.shape()[1] as usize * z;
+        &self.runs[self.row_start[r]..self.row_start[r + 1]]
+    }
+
+    /// The code at point `p` of the core.
+    pub fn code_at(&self, p: [i64; 3]) -> u32 {
+        debug_assert!(self.core.contains(p));
+        let l: [usize; 3] = std::array::from_fn(|a| (p[a] - self.core.min[a]) as usize);
+        let row = self.row(l[1], l[2]);
+        row[row.partition_point(|r| r.0 as usize <= l[0]) - 1].1
+    }
+}
+
+/// Calls `f(code_a, code_b, length)` for every maximal x-interval on which runs of rows `a`
+/// and `b` (both covering `[0, len)`) overlap.
+#[inline]
+fn overlaps(a: &[(u32, u32)], b: &[(u32, u32)], len: u32, mut f: impl FnMut(u32, u32, u32)) {
+    let (mut i, mut j) = (0, 0);
+    let mut x = 0;
+    while i < a.len() && j < b.len() {
+        let ea = a.get(i + 1).map_or(len, |r| r.0);
+        let eb = b.get(j + 1).map_or(len, |r| r.0);
+        let e = ea.min(eb);
+        f(a[i].1, b[j].1, e - x);
+        x = e;
+        if ea == e {
+            i += 1;
+        }
+        if eb == e {
+            j += 1;
+        }
+    }
+}
 
 /// One brick's regions of undefined points.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RegionBrick {
     pub core: Extent,
-    /// Component of each core point (x fastest), `u32::MAX` where labelled.
-    pub comp: Vec<u32>,
     pub n_comps: u32,
     /// `votes[c · n_materials + j]`: labelled 6-neighbours inside the core with label `j`.
     pub votes: Vec<u64>,
     pub value_sum: Vec<f64>,
     pub value_count: Vec<u64>,
-    /// The core's boundary points as `(global index, code)`, sorted by index; code < 256 is
-    /// a label, code ≥ 256 is component `code − 256`.
-    pub shell: Vec<(u64, u32)>,
+    /// The core's labels, undefined points coded by component.
+    pub labels: RunLabels,
 }
 
 struct UnionFind(Vec<u32>);
@@ -58,11 +123,10 @@ impl UnionFind {
     }
 }
 
-/// Components of the undefined points of a core. `labels` and `values` are laid out over
-/// `core` (x fastest).
+/// Components of the undefined points of a core (6-connected). `labels` and `values` are
+/// laid out over `core` (x fastest); `values` are summed per component in scan order.
 pub fn local_regions(
     core: &Extent,
-    dims: [u64; 3],
     labels: &[u8],
     values: &[f32],
     n_materials: usize,
@@ -71,115 +135,127 @@ pub fn local_regions(
     let (sx, sy, sz) = (s[0] as usize, s[1] as usize, s[2] as usize);
     let n = sx * sy * sz;
     assert_eq!(labels.len(), n);
-    let mut uf = UnionFind::new(n);
-    let idx = |x: usize, y: usize, z: usize| x + sx * (y + sy * z);
+    assert_eq!(values.len(), n);
+    // Runs, undefined ones numbered provisionally in scan order.
+    let mut row_start = Vec::with_capacity(sy * sz + 1);
+    row_start.push(0);
+    let mut runs: Vec<(u32, u32)> = Vec::new();
+    let mut undefined = 0u32;
+    for r in 0..sy * sz {
+        let row = &labels[r * sx..(r + 1) * sx];
+        let mut x = 0;
+        while x < sx {
+            let l = row[x];
+            let len = row[x..].iter().position(|&v| v != l).unwrap_or(sx - x);
+            let code = if l == UNDEFINED {
+                undefined += 1;
+                COMPONENT + undefined - 1
+            } else {
+                l as u32
+            };
+            runs.push((x as u32, code));
+            x += len;
+        }
+        row_start.push(runs.len());
+    }
+    let row = |r: usize| row_start[r]..row_start[r + 1];
+    // Unite undefined runs overlapping in the rows below (y − 1) and behind (z − 1).
+    let mut uf = UnionFind::new(undefined as usize);
     for z in 0..sz {
         for y in 0..sy {
-            for x in 0..sx {
-                let i = idx(x, y, z);
-                if labels[i] != UNDEFINED {
-                    continue;
-                }
-                if x + 1 < sx && labels[i + 1] == UNDEFINED {
-                    uf.union(i as u32, (i + 1) as u32);
-                }
-                if y + 1 < sy && labels[i + sx] == UNDEFINED {
-                    uf.union(i as u32, (i + sx) as u32);
-                }
-                if z + 1 < sz && labels[i + sx * sy] == UNDEFINED {
-                    uf.union(i as u32, (i + sx * sy) as u32);
+            let r = y + sy * z;
+            for (go, q) in [(y > 0, r.wrapping_sub(1)), (z > 0, r.wrapping_sub(sy))] {
+                if go {
+                    overlaps(&runs[row(r)], &runs[row(q)], sx as u32, |a, b, _| {
+                        if a >= COMPONENT && b >= COMPONENT {
+                            uf.union(a - COMPONENT, b - COMPONENT);
+                        }
+                    });
                 }
             }
         }
     }
-    // Number components in scan order of their first point.
-    let mut comp = vec![u32::MAX; n];
-    let mut root_comp = vec![u32::MAX; n];
+    // Number components in scan order of their first point (their first run).
+    let mut root_comp = vec![u32::MAX; undefined as usize];
     let mut n_comps = 0u32;
-    for i in 0..n {
-        if labels[i] == UNDEFINED {
-            let r = uf.find(i as u32) as usize;
-            if root_comp[r] == u32::MAX {
-                root_comp[r] = n_comps;
+    for run in runs.iter_mut() {
+        if run.1 >= COMPONENT {
+            let root = uf.find(run.1 - COMPONENT) as usize;
+            if root_comp[root] == u32::MAX {
+                root_comp[root] = n_comps;
                 n_comps += 1;
             }
-            comp[i] = root_comp[r];
+            run.1 = COMPONENT + root_comp[root];
         }
     }
+    drop((uf, root_comp));
     let m = n_materials;
     let mut votes = vec![0u64; n_comps as usize * m];
     let mut value_sum = vec![0f64; n_comps as usize];
     let mut value_count = vec![0u64; n_comps as usize];
-    let mut shell = Vec::new();
+    let vote = |votes: &mut [u64], c: u32, l: u32, k: u32| {
+        if (l as usize) < m {
+            votes[(c - COMPONENT) as usize * m + l as usize] += k as u64;
+        }
+    };
     for z in 0..sz {
         for y in 0..sy {
-            for x in 0..sx {
-                let i = idx(x, y, z);
-                let on_shell =
-                    x == 0 || y == 0 || z == 0 || x + 1 == sx || y + 1 == sy || z + 1 == sz;
-                if on_shell {
-                    let p = [
-                        core.min[0] + x as i64,
-                        core.min[1] + y as i64,
-                        core.min[2] + z as i64,
-                    ];
-                    let code = if labels[i] == UNDEFINED {
-                        256 + comp[i]
-                    } else {
-                        labels[i] as u32
-                    };
-                    shell.push((global_index(dims, p), code));
-                }
-                let c = comp[i];
-                if c == u32::MAX {
+            let r = y + sy * z;
+            let here = &runs[row(r)];
+            for (i, &(x0, code)) in here.iter().enumerate() {
+                if code < COMPONENT {
                     continue;
                 }
-                value_sum[c as usize] += values[i] as f64;
-                value_count[c as usize] += 1;
-                let mut vote = |j: usize| {
-                    let l = labels[j];
-                    if l != UNDEFINED && (l as usize) < m {
-                        votes[c as usize * m + l as usize] += 1;
-                    }
-                };
-                if x > 0 {
-                    vote(i - 1);
+                let c = (code - COMPONENT) as usize;
+                let x1 = here.get(i + 1).map_or(sx as u32, |r| r.0);
+                for &v in &values[r * sx + x0 as usize..r * sx + x1 as usize] {
+                    value_sum[c] += v as f64;
                 }
-                if x + 1 < sx {
-                    vote(i + 1);
+                value_count[c] += (x1 - x0) as u64;
+                // Along x, the runs beside an undefined run are labelled (runs are maximal).
+                if i > 0 {
+                    vote(&mut votes, code, here[i - 1].1, 1);
                 }
-                if y > 0 {
-                    vote(i - sx);
+                if let Some(next) = here.get(i + 1) {
+                    vote(&mut votes, code, next.1, 1);
                 }
-                if y + 1 < sy {
-                    vote(i + sx);
-                }
-                if z > 0 {
-                    vote(i - sx * sy);
-                }
-                if z + 1 < sz {
-                    vote(i + sx * sy);
+            }
+            let neighbours = [
+                (y > 0, r.wrapping_sub(1)),
+                (y + 1 < sy, r + 1),
+                (z > 0, r.wrapping_sub(sy)),
+                (z + 1 < sz, r + sy),
+            ];
+            for (go, q) in neighbours {
+                if go {
+                    overlaps(here, &runs[row(q)], sx as u32, |a, b, k| {
+                        if a >= COMPONENT && b < COMPONENT {
+                            vote(&mut votes, a, b, k);
+                        }
+                    });
                 }
             }
         }
     }
-    shell.sort_unstable_by_key(|e| e.0);
     RegionBrick {
         core: *core,
-        comp,
         n_comps,
         votes,
         value_sum,
         value_count,
-        shell,
+        labels: RunLabels {
+            core: *core,
+            row_start,
+            runs,
+        },
     }
 }
 
 /// The label of every component of every brick (`[brick][component]`), after uniting
-/// regions across brick faces. `material_values` decides regions with no labelled border.
+/// regions across brick faces. `bricks` are the bricks of `grid` in its order;
+/// `material_values` decides regions with no labelled border.
 pub fn resolve(grid: &BrickGrid, bricks: &[RegionBrick], material_values: &[f64]) -> Vec<Vec<u8>> {
     let m = material_values.len();
-    let dims = grid.volume.shape();
     let mut base = Vec::with_capacity(bricks.len() + 1);
     let mut total = 0u64;
     for b in bricks {
@@ -200,14 +276,8 @@ pub fn resolve(grid: &BrickGrid, bricks: &[RegionBrick], material_values: &[f64]
         .iter()
         .flat_map(|b| b.value_count.iter().copied())
         .collect();
-    // Links across the +x, +y, +z face of each brick.
-    let lookup = |b: &RegionBrick, g: u64| -> Option<u32> {
-        b.shell
-            .binary_search_by_key(&g, |e| e.0)
-            .ok()
-            .map(|k| b.shell[k].1)
-    };
-    let mut cross_votes: Vec<(u32, u8)> = Vec::new();
+    // Links across the +x, +y, +z face of each brick, from the runs of the facing rows
+    // (bricks of one grid share their extent across a face).
     for (bi, b) in bricks.iter().enumerate() {
         for axis in 0..3 {
             if b.core.max[axis] >= grid.volume.max[axis] {
@@ -217,39 +287,43 @@ pub fn resolve(grid: &BrickGrid, bricks: &[RegionBrick], material_values: &[f64]
             q[axis] = b.core.max[axis];
             let nb = grid.brick_of(q) as usize;
             let other = &bricks[nb];
-            let mut face = b.core;
-            face.min[axis] = b.core.max[axis] - 1;
-            for p in face.points() {
-                let mut pn = p;
-                pn[axis] += 1;
-                if !other.core.contains(pn) {
-                    continue;
+            let mut link = |a: u32, c: u32, k: u32| match (a >= COMPONENT, c >= COMPONENT) {
+                (true, true) => uf.union(
+                    (base[bi] + (a - COMPONENT) as u64) as u32,
+                    (base[nb] + (c - COMPONENT) as u64) as u32,
+                ),
+                (true, false) if (c as usize) < m => {
+                    votes[(base[bi] + (a - COMPONENT) as u64) as usize * m + c as usize] += k as u64
                 }
-                let (Some(a), Some(c)) = (
-                    lookup(b, global_index(dims, p)),
-                    lookup(other, global_index(dims, pn)),
-                ) else {
-                    continue;
-                };
-                match (a >= 256, c >= 256) {
-                    (true, true) => uf.union(
-                        (base[bi] + (a - 256) as u64) as u32,
-                        (base[nb] + (c - 256) as u64) as u32,
-                    ),
-                    (true, false) => {
-                        cross_votes.push(((base[bi] + (a - 256) as u64) as u32, c as u8))
+                (false, true) if (a as usize) < m => {
+                    votes[(base[nb] + (c - COMPONENT) as u64) as usize * m + a as usize] += k as u64
+                }
+                _ => {}
+            };
+            let s = b.core.shape().map(|v| v as usize);
+            let (ra, rb) = (&b.labels, &other.labels);
+            match axis {
+                0 => {
+                    for z in 0..s[2] {
+                        for y in 0..s[1] {
+                            let (la, lb) = (ra.row(y, z), rb.row(y, z));
+                            if let (Some(a), Some(c)) = (la.last(), lb.first()) {
+                                link(a.1, c.1, 1);
+                            }
+                        }
                     }
-                    (false, true) => {
-                        cross_votes.push(((base[nb] + (c - 256) as u64) as u32, a as u8))
+                }
+                1 => {
+                    for z in 0..s[2] {
+                        overlaps(ra.row(s[1] - 1, z), rb.row(0, z), s[0] as u32, &mut link);
                     }
-                    (false, false) => {}
+                }
+                _ => {
+                    for y in 0..s[1] {
+                        overlaps(ra.row(y, s[2] - 1), rb.row(y, 0), s[0] as u32, &mut link);
+                    }
                 }
             }
-        }
-    }
-    for (g, l) in cross_votes {
-        if (l as usize) < m {
-            votes[g as usize * m + l as usize] += 1;
         }
     }
     // Gather at the roots.
@@ -293,6 +367,53 @@ pub fn resolve(grid: &BrickGrid, bricks: &[RegionBrick], material_values: &[f64]
                 .collect()
         })
         .collect()
+}
+
+/// The finished labels of the grid points of `ext` (which must lie in the volume), x
+/// fastest: each brick core's labels, undefined points taking their region's label from
+/// `resolved` (see [`resolve`]). Reads runs, not points, of every brick `ext` touches.
+pub fn final_labels(
+    grid: &BrickGrid,
+    bricks: &[RegionBrick],
+    resolved: &[Vec<u8>],
+    ext: &Extent,
+) -> Vec<u8> {
+    debug_assert!(grid.volume.contains_extent(ext));
+    let mut out = vec![0u8; ext.len() as usize];
+    let mut k = 0;
+    for z in ext.min[2]..ext.max[2] {
+        for y in ext.min[1]..ext.max[1] {
+            let mut x = ext.min[0];
+            while x < ext.max[0] {
+                let bi = grid.brick_of([x, y, z]) as usize;
+                let b = &bricks[bi];
+                let c = &b.core;
+                let row = b
+                    .labels
+                    .row((y - c.min[1]) as usize, (z - c.min[2]) as usize);
+                let (lo, hi) = (x - c.min[0], ext.max[0].min(c.max[0]) - c.min[0]);
+                let mut i = row.partition_point(|r| r.0 as i64 <= lo) - 1;
+                let mut at = lo;
+                while at < hi {
+                    let end = row.get(i + 1).map_or(hi, |r| (r.0 as i64).min(hi));
+                    let code = row[i].1;
+                    let l = if code < COMPONENT {
+                        code as u8
+                    } else {
+                        resolved[bi][(code - COMPONENT) as usize]
+                    };
+                    let len = (end - at) as usize;
+                    out[k..k + len].fill(l);
+                    k += len;
+                    at = end;
+                    i += 1;
+                }
+                x = c.max[0];
+            }
+        }
+    }
+    debug_assert_eq!(k, out.len());
+    out
 }
 
 #[cfg(test)]
@@ -352,13 +473,13 @@ mod tests {
         out
     }
 
-    fn bricked(
+    fn bricks_of(
         dims: [u64; 3],
         core: [u64; 3],
         labels: &[u8],
         values: &[f32],
         mv: &[f64],
-    ) -> Vec<u8> {
+    ) -> (BrickGrid, Vec<RegionBrick>, Vec<Vec<u8>>) {
         let grid = BrickGrid::new(dims, core, [0; 3]);
         let whole = Extent::from_dims(dims);
         let bricks: Vec<RegionBrick> = grid
@@ -374,19 +495,147 @@ mod tests {
                     .points()
                     .map(|p| values[whole.offset_of(p)])
                     .collect();
-                local_regions(&b.core, dims, &l, &v, mv.len())
+                local_regions(&b.core, &l, &v, mv.len())
             })
             .collect();
         let res = resolve(&grid, &bricks, mv);
-        let mut out = labels.to_vec();
-        for (bi, b) in bricks.iter().enumerate() {
-            for (k, p) in b.core.points().enumerate() {
-                if b.comp[k] != u32::MAX {
-                    out[whole.offset_of(p)] = res[bi][b.comp[k] as usize];
+        (grid, bricks, res)
+    }
+
+    fn bricked(
+        dims: [u64; 3],
+        core: [u64; 3],
+        labels: &[u8],
+        values: &[f32],
+        mv: &[f64],
+    ) -> Vec<u8> {
+        let (grid, bricks, res) = bricks_of(dims, core, labels, values, mv);
+        final_labels(&grid, &bricks, &res, &Extent::from_dims(dims))
+    }
+
+    /// The components of one core point by point (scan-order numbering), with their
+    /// votes and value sums: what [`local_regions`] computes from runs.
+    #[allow(clippy::type_complexity)]
+    fn pointwise(
+        s: [usize; 3],
+        labels: &[u8],
+        values: &[f32],
+        m: usize,
+    ) -> (Vec<u32>, u32, Vec<u64>, Vec<f64>, Vec<u64>) {
+        let n = s[0] * s[1] * s[2];
+        let mut comp = vec![u32::MAX; n];
+        let mut n_comps = 0;
+        let at = |x: usize, y: usize, z: usize| x + s[0] * (y + s[1] * z);
+        let nbrs = |i: usize| -> Vec<usize> {
+            let (x, y, z) = (i % s[0], (i / s[0]) % s[1], i / (s[0] * s[1]));
+            let mut v = Vec::new();
+            if x > 0 {
+                v.push(at(x - 1, y, z));
+            }
+            if x + 1 < s[0] {
+                v.push(at(x + 1, y, z));
+            }
+            if y > 0 {
+                v.push(at(x, y - 1, z));
+            }
+            if y + 1 < s[1] {
+                v.push(at(x, y + 1, z));
+            }
+            if z > 0 {
+                v.push(at(x, y, z - 1));
+            }
+            if z + 1 < s[2] {
+                v.push(at(x, y, z + 1));
+            }
+            v
+        };
+        for i in 0..n {
+            if labels[i] != UNDEFINED || comp[i] != u32::MAX {
+                continue;
+            }
+            comp[i] = n_comps;
+            let mut stack = vec![i];
+            while let Some(k) = stack.pop() {
+                for j in nbrs(k) {
+                    if labels[j] == UNDEFINED && comp[j] == u32::MAX {
+                        comp[j] = n_comps;
+                        stack.push(j);
+                    }
+                }
+            }
+            n_comps += 1;
+        }
+        let mut votes = vec![0u64; n_comps as usize * m];
+        let mut sums = vec![0f64; n_comps as usize];
+        let mut counts = vec![0u64; n_comps as usize];
+        for i in 0..n {
+            let c = comp[i];
+            if c == u32::MAX {
+                continue;
+            }
+            sums[c as usize] += values[i] as f64;
+            counts[c as usize] += 1;
+            for j in nbrs(i) {
+                if labels[j] != UNDEFINED && (labels[j] as usize) < m {
+                    votes[c as usize * m + labels[j] as usize] += 1;
                 }
             }
         }
-        out
+        (comp, n_comps, votes, sums, counts)
+    }
+
+    #[test]
+    fn runs_give_the_components_votes_and_sums_of_a_point_by_point_fill() {
+        let mut s = 7u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 33) as u32
+        };
+        for case in 0..80 {
+            let shape = [1 + case % 9, 1 + (case / 3) % 7, 1 + (case / 5) % 6];
+            let n = shape[0] * shape[1] * shape[2];
+            let density = 1 + case % 7;
+            // Labels 0..4 with 3 ≥ the two materials counted, so out-of-range labels vote
+            // for nobody.
+            let labels: Vec<u8> = (0..n)
+                .map(|_| {
+                    if rnd() % 10 < density as u32 {
+                        (rnd() % 4) as u8
+                    } else {
+                        UNDEFINED
+                    }
+                })
+                .collect();
+            let values: Vec<f32> = (0..n).map(|_| (rnd() % 1000) as f32 * 0.37).collect();
+            let core = Extent::new(
+                [3, -2, 5],
+                [
+                    3 + shape[0] as i64,
+                    -2 + shape[1] as i64,
+                    5 + shape[2] as i64,
+                ],
+            );
+            let r = local_regions(&core, &labels, &values, 3);
+            let (comp, n_comps, votes, sums, counts) = pointwise(shape, &labels, &values, 3);
+            assert_eq!(r.n_comps, n_comps, "case {case}");
+            assert_eq!(r.votes, votes, "case {case}");
+            assert_eq!(
+                r.value_sum.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                sums.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                "case {case}: sums in scan order"
+            );
+            assert_eq!(r.value_count, counts, "case {case}");
+            for (i, p) in core.points().enumerate() {
+                let want = if comp[i] == u32::MAX {
+                    labels[i] as u32
+                } else {
+                    COMPONENT + comp[i]
+                };
+                assert_eq!(r.labels.code_at(p), want, "case {case} {p:?}");
+            }
+        }
     }
 
     #[test]
@@ -426,6 +675,43 @@ mod tests {
                     "case {case} core {core:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn final_labels_of_any_box_are_those_of_the_whole_volume() {
+        let dims = [11u64, 9, 7];
+        let n = 11 * 9 * 7;
+        let mut s = 3u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 33) as u32
+        };
+        let labels: Vec<u8> = (0..n)
+            .map(|_| {
+                if rnd() % 10 < 3 {
+                    (rnd() % 3) as u8
+                } else {
+                    UNDEFINED
+                }
+            })
+            .collect();
+        let values = vec![0.0f32; n];
+        let mv = [100.0, 500.0, 900.0];
+        let want = brute(dims, &labels, &values, &mv);
+        let whole = Extent::from_dims(dims);
+        let (grid, bricks, res) = bricks_of(dims, [4, 3, 2], &labels, &values, &mv);
+        for ext in [
+            Extent::new([0, 0, 0], [11, 9, 7]),
+            Extent::new([3, 2, 1], [9, 8, 4]),
+            Extent::new([5, 0, 6], [6, 9, 7]),
+            Extent::new([0, 4, 0], [11, 5, 7]),
+        ] {
+            let got = final_labels(&grid, &bricks, &res, &ext);
+            let exp: Vec<u8> = ext.points().map(|p| want[whole.offset_of(p)]).collect();
+            assert_eq!(got, exp, "{ext:?}");
         }
     }
 
