@@ -94,23 +94,6 @@ impl UnionFind {
     }
 }
 
-/// The 13 neighbours that precede a voxel in x-fastest order.
-const PRECEDING: [[i64; 3]; 13] = [
-    [-1, -1, -1],
-    [0, -1, -1],
-    [1, -1, -1],
-    [-1, 0, -1],
-    [0, 0, -1],
-    [1, 0, -1],
-    [-1, 1, -1],
-    [0, 1, -1],
-    [1, 1, -1],
-    [-1, -1, 0],
-    [0, -1, 0],
-    [1, -1, 0],
-    [-1, 0, 0],
-];
-
 /// Whether `v` lies in the outermost layer of `core` on a face shared with another brick.
 fn on_seam(v: [i64; 3], core: &Extent, dims: [u64; 3]) -> bool {
     (0..3).any(|a| {
@@ -134,7 +117,7 @@ pub fn local_components(edges: &BrickEdges, t_low: f64, t_high: f64) -> (LocalCo
 }
 
 /// [`local_components`] of `n` points given as `point(i) = (global index, |g|)`, sorted by
-/// index, all inside `core` (also used by `detect` to prune before the sub-voxel work).
+/// index, all inside `core`.
 pub fn label_points(
     core: &Extent,
     dims: [u64; 3],
@@ -143,16 +126,33 @@ pub fn label_points(
     t_low: f64,
     t_high: f64,
 ) -> (LocalComponents, Seam) {
-    let core = *core;
-    let shape = core.shape();
-    // Decoded once: a global index costs three 64-bit divisions.
+    // Decoded once: a global index costs two 64-bit divisions.
     let coords: Vec<[i64; 3]> = (0..n).map(|i| global_coord(dims, point(i).0)).collect();
-    let coord = |i: usize| coords[i];
-    // Where each core row (y, z) starts in the sorted points.
-    let rows = (shape[1] * shape[2]) as usize;
-    let row_of = |v: [i64; 3]| {
-        (v[1] - core.min[1]) as usize + shape[1] as usize * (v[2] - core.min[2]) as usize
-    };
+    label_with(core, dims, n, &point, |i| coords[i], t_low, t_high)
+}
+
+/// [`label_points`] with the caller's coordinates (`coord(i)`, global voxel, consistent with
+/// the indices) — `detect` knows them already.
+///
+/// The points are sorted, so each core row `(y, z)` holds a run of them in increasing `x`;
+/// the preceding neighbours of a point lie in the row itself (`x − 1`: the point before it)
+/// and in four earlier rows (`(y − 1, z)`, `(y − 1 ..= y + 1, z − 1)`), each scanned by a
+/// cursor that only moves forward.
+pub fn label_with(
+    core: &Extent,
+    dims: [u64; 3],
+    n: usize,
+    point: impl Fn(usize) -> (u64, f32),
+    coord: impl Fn(usize) -> [i64; 3],
+    t_low: f64,
+    t_high: f64,
+) -> (LocalComponents, Seam) {
+    let core = *core;
+    let shape = core.shape().map(|s| s as usize);
+    let rows = shape[1] * shape[2];
+    let row_of =
+        |v: [i64; 3]| (v[1] - core.min[1]) as usize + shape[1] * (v[2] - core.min[2]) as usize;
+    // Where each core row starts in the sorted points.
     let mut row_begin = vec![0u32; rows + 1];
     for i in 0..n {
         row_begin[row_of(coord(i)) + 1] += 1;
@@ -160,55 +160,54 @@ pub fn label_points(
     for r in 0..rows {
         row_begin[r + 1] += row_begin[r];
     }
-    let find_point = |q: [i64; 3]| -> Option<usize> {
-        if !core.contains(q) {
-            return None;
-        }
-        let r = row_of(q);
-        let (b, e) = (row_begin[r] as usize, row_begin[r + 1] as usize);
-        let key = global_index(dims, q);
-        // Rows hold few points: a binary search over the row's index range.
-        let (mut lo, mut hi) = (b, e);
-        while lo < hi {
-            let mid = (lo + hi) / 2;
-            match point(mid).0.cmp(&key) {
-                std::cmp::Ordering::Less => lo = mid + 1,
-                std::cmp::Ordering::Greater => hi = mid,
-                std::cmp::Ordering::Equal => return Some(mid),
-            }
-        }
-        None
-    };
-    label_with(&core, dims, n, &point, coord, find_point, t_low, t_high)
-}
-
-/// [`label_points`] with the caller's coordinates (`coord(i)`, global voxel) and neighbour
-/// lookup (`find(q)`: the point at voxel `q`, `None` if none or `q` is outside `core`) —
-/// `detect` looks up a dense map over its gradient arrays.
-#[allow(clippy::too_many_arguments)]
-pub fn label_with(
-    core: &Extent,
-    dims: [u64; 3],
-    n: usize,
-    point: impl Fn(usize) -> (u64, f32),
-    coord: impl Fn(usize) -> [i64; 3],
-    find_point: impl Fn([i64; 3]) -> Option<usize>,
-    t_low: f64,
-    t_high: f64,
-) -> (LocalComponents, Seam) {
-    let core = *core;
     let candidate = |i: usize| point(i).1 as f64 > t_low;
     let mut uf = UnionFind::new(n);
-    for i in 0..n {
-        if !candidate(i) {
+    for r in 0..rows {
+        let (b, e) = (row_begin[r] as usize, row_begin[r + 1] as usize);
+        if b == e {
             continue;
         }
-        let v = coord(i);
-        for d in PRECEDING {
-            if let Some(j) = find_point([v[0] + d[0], v[1] + d[1], v[2] + d[2]])
-                && candidate(j)
-            {
-                uf.union(i as u32, j as u32);
+        let (y, z) = (r % shape[1], r / shape[1]);
+        // The earlier rows holding preceding neighbours: [cursor, end).
+        let mut near = [(0usize, 0usize); 4];
+        let mut k = 0;
+        let mut add = |rr: usize| {
+            near[k] = (row_begin[rr] as usize, row_begin[rr + 1] as usize);
+            k += 1;
+        };
+        if y > 0 {
+            add(r - 1);
+        }
+        if z > 0 {
+            let below = r - shape[1];
+            if y > 0 {
+                add(below - 1);
+            }
+            add(below);
+            if y + 1 < shape[1] {
+                add(below + 1);
+            }
+        }
+        let near = &mut near[..k];
+        for i in b..e {
+            if !candidate(i) {
+                continue;
+            }
+            let x = coord(i)[0];
+            if i > b && coord(i - 1)[0] == x - 1 && candidate(i - 1) {
+                uf.union(i as u32, (i - 1) as u32);
+            }
+            for (cur, end) in near.iter_mut() {
+                while *cur < *end && coord(*cur)[0] < x - 1 {
+                    *cur += 1;
+                }
+                let mut j = *cur;
+                while j < *end && coord(j)[0] <= x + 1 {
+                    if candidate(j) {
+                        uf.union(i as u32, j as u32);
+                    }
+                    j += 1;
+                }
             }
         }
     }
@@ -415,12 +414,31 @@ mod tests {
     }
 
     #[test]
-    fn the_preceding_neighbours_are_the_13_before_a_voxel() {
-        let all: Vec<[i64; 3]> = (-1..=1)
-            .flat_map(|z| (-1..=1).flat_map(move |y| (-1..=1).map(move |x| [x, y, z])))
-            .take(13)
-            .collect();
-        assert_eq!(all, PRECEDING.to_vec());
+    fn every_one_of_the_26_neighbours_joins_and_nothing_two_voxels_away_does() {
+        let dims = [7, 7, 7];
+        let core = Extent::from_dims(dims);
+        let c = [3i64, 3, 3];
+        for dz in -2..=2i64 {
+            for dy in -2..=2i64 {
+                for dx in -2..=2i64 {
+                    if (dx, dy, dz) == (0, 0, 0) {
+                        continue;
+                    }
+                    let q = [c[0] + dx, c[1] + dy, c[2] + dz];
+                    let mut pts = [point(dims, c, 5.0), point(dims, q, 5.0)];
+                    pts.sort_by_key(|p| p.index);
+                    let (local, _) =
+                        label_points(&core, dims, 2, |i| (pts[i].index, pts[i].g), 1.0, 10.0);
+                    let adjacent = dx.abs() <= 1 && dy.abs() <= 1 && dz.abs() <= 1;
+                    assert_eq!(
+                        local.component[0] == local.component[1],
+                        adjacent,
+                        "offset {:?}",
+                        [dx, dy, dz]
+                    );
+                }
+            }
+        }
     }
 
     /// Kept flags by a plain global union-find over all candidates.

@@ -81,13 +81,6 @@ impl MappedVolume {
             _cache: Some(file),
         })
     }
-
-    /// Raw bytes of voxels `[start, start + n)` in global linear order.
-    fn bytes(&self, start: u64, n: usize) -> &[u8] {
-        let s = self.info.dtype.size();
-        let b = self.offset + start as usize * s;
-        &self.map[b..b + n * s]
-    }
 }
 
 impl Volume for MappedVolume {
@@ -106,44 +99,89 @@ impl Volume for MappedVolume {
         }
         let d = self.info.dims;
         let dt = self.info.dtype;
+        let size = dt.size();
         let clamp = |v: i64, a: usize| v.clamp(0, d[a] as i64 - 1) as u64;
         let sx = ext.shape()[0] as usize;
         // The part of each row inside the volume; the rest replicates the edge voxels.
         let x_in0 = ext.min[0].clamp(0, d[0] as i64);
         let x_in1 = ext.max[0].clamp(0, d[0] as i64);
-        let (lead, inner) = if x_in1 > x_in0 {
-            ((x_in0 - ext.min[0]) as usize, (x_in1 - x_in0) as usize)
+        let inside = x_in1 > x_in0;
+        let (lead, inner, x0) = if inside {
+            (
+                (x_in0 - ext.min[0]) as usize,
+                (x_in1 - x_in0) as usize,
+                x_in0 as u64,
+            )
         } else {
             // The whole row lies beyond one face: every voxel is that face's edge voxel.
-            (if ext.max[0] <= 0 { 0 } else { sx }, 0)
+            let beyond_far = ext.max[0] > 0;
+            (
+                if beyond_far { sx } else { 0 },
+                1,
+                if beyond_far { d[0] - 1 } else { 0 },
+            )
         };
-        let mut row = 0usize;
-        for z in ext.min[2]..ext.max[2] {
-            let zc = clamp(z, 2);
-            for y in ext.min[1]..ext.max[1] {
-                let yc = clamp(y, 1);
-                let base = d[0] * (yc + d[1] * zc);
-                let o = &mut out[row * sx..(row + 1) * sx];
-                if inner > 0 {
-                    decode_into(
-                        dt,
-                        self.endian,
-                        self.bytes(base + x_in0 as u64, inner),
-                        &mut o[lead..lead + inner],
-                    );
-                    let first = o[lead];
-                    let last = o[lead + inner - 1];
-                    o[..lead].fill(first);
-                    o[lead + inner..].fill(last);
-                } else {
-                    let xc = if lead == 0 { 0 } else { d[0] - 1 };
-                    let mut v = [0f32];
-                    decode_into(dt, self.endian, self.bytes(base + xc, 1), &mut v);
-                    o.fill(v[0]);
-                }
-                row += 1;
+        // The first byte of the in-volume part of row (y, z): rows are a few hundred bytes
+        // far apart in the file, so each starts with a cache (and TLB) miss; fetching a few
+        // rows ahead hides it.
+        let row_start = |y: i64, z: i64| {
+            self.offset + (x0 + d[0] * (clamp(y, 1) + d[1] * clamp(z, 2))) as usize * size
+        };
+        let row_bytes = inner * size;
+        let ny = ext.shape()[1] as usize;
+        let rows = out.len() / sx;
+        let row_at =
+            |r: usize| row_start(ext.min[1] + (r % ny) as i64, ext.min[2] + (r / ny) as i64);
+        for r in 0..PREFETCH_ROWS.min(rows) {
+            prefetch(&self.map, row_at(r), row_bytes);
+        }
+        for (r, o) in out.chunks_exact_mut(sx).enumerate() {
+            if r + PREFETCH_ROWS < rows {
+                prefetch(&self.map, row_at(r + PREFETCH_ROWS), row_bytes);
+            }
+            let b = row_at(r);
+            if inside {
+                decode_into(
+                    dt,
+                    self.endian,
+                    &self.map[b..b + row_bytes],
+                    &mut o[lead..lead + inner],
+                );
+                let first = o[lead];
+                let last = o[lead + inner - 1];
+                o[..lead].fill(first);
+                o[lead + inner..].fill(last);
+            } else {
+                let mut v = [0f32];
+                decode_into(dt, self.endian, &self.map[b..b + size], &mut v);
+                o.fill(v[0]);
             }
         }
+    }
+}
+
+/// How many rows ahead [`MappedVolume::read_box`] asks for.
+const PREFETCH_ROWS: usize = 8;
+
+/// Asks the CPU to fetch `bytes[at..at + len]` into its caches (a hint: no effect on values,
+/// none on other architectures).
+#[inline]
+fn prefetch(bytes: &[u8], at: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let end = (at + len).min(bytes.len());
+        let mut p = at;
+        while p < end {
+            // SAFETY: a prefetch never faults and has no visible effect; the address lies
+            // inside `bytes`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(bytes.as_ptr().add(p) as *const i8) };
+            p += 64;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (bytes, at, len);
     }
 }
 

@@ -60,76 +60,126 @@ impl Steps {
     }
 }
 
-/// The gradient by central differences on a region, as three component arrays.
-pub struct GradientField {
-    pub extent: Extent,
-    pub sy: usize,
-    pub sz: usize,
-    pub gx: Vec<f32>,
-    pub gy: Vec<f32>,
-    pub gz: Vec<f32>,
+/// Planes of the gradient held at a time: the widest stencil on `g` (Catmull-Rom, the blur
+/// profile) reads `v ± 2` ([`super::CUBIC_RADIUS`]).
+pub const RING: usize = 5;
+
+/// The gradient by central differences on the planes (`z` = const) of a region, computed
+/// plane by plane in increasing `z`; the last [`RING`] planes are kept, in a ring, as three
+/// component arrays. A brick's sweep thus stays in cache (five planes of a 128² core are
+/// about 1 MB) where the whole region's gradient would not.
+#[derive(Default)]
+pub struct GradientRing {
+    region: Option<Extent>,
+    nx: usize,
+    plane: usize,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    gz: Vec<f32>,
+    /// The planes held: `[lo, hi)`, global `z`, at most [`RING`] of them.
+    lo: i64,
+    hi: i64,
 }
 
-impl Default for GradientField {
-    fn default() -> Self {
-        GradientField {
-            extent: Extent::new([0; 3], [0; 3]),
-            sy: 0,
-            sz: 0,
-            gx: Vec::new(),
-            gy: Vec::new(),
-            gz: Vec::new(),
+/// What [`GradientRing::push_plane`] looks for in a plane of the core.
+pub struct Scan<'a> {
+    pub core: &'a Extent,
+    /// Core voxels with `|g|² > floor2` are candidates.
+    pub floor2: f32,
+    /// Where their positions go, in x-fastest order.
+    pub candidates: &'a mut Vec<Candidate>,
+    /// With a histogram, every core voxel's `|g|²` is counted.
+    pub hist: Option<&'a mut super::sigma::GradientHistogram>,
+}
+
+/// A core voxel with `|g|` above the floor: its `x, y` (global) and its offset within a
+/// plane of the ring.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Candidate {
+    pub x: i64,
+    pub y: i64,
+    pub q: u32,
+}
+
+impl GradientRing {
+    /// Starts over on `region` (the planes are computed by [`GradientRing::push_plane`]).
+    pub fn reset(&mut self, region: Extent) {
+        let s = region.shape().map(|s| s as usize);
+        self.nx = s[0];
+        self.plane = s[0] * s[1];
+        let len = RING * self.plane;
+        // Every entry read is written first: no need to clear what is reused.
+        for v in [&mut self.gx, &mut self.gy, &mut self.gz] {
+            if v.len() < len {
+                v.resize(len, 0.0);
+            }
+        }
+        self.region = Some(region);
+        self.lo = region.min[2];
+        self.hi = region.min[2];
+    }
+
+    fn region(&self) -> Extent {
+        self.region.unwrap_or(Extent::new([0; 3], [0; 3]))
+    }
+
+    /// The next plane to compute.
+    pub fn next_plane(&self) -> i64 {
+        self.hi
+    }
+
+    /// Whether planes `[z0, z1)` are all held.
+    pub fn holds(&self, z0: i64, z1: i64) -> bool {
+        self.lo <= z0 && z1 <= self.hi
+    }
+
+    /// The start of plane `z`'s slot in the component arrays.
+    #[inline]
+    fn slot(&self, z: i64) -> usize {
+        ((z - self.region().min[2]) as usize % RING) * self.plane
+    }
+
+    /// Offset of `(x, y)` within a plane.
+    #[inline]
+    pub fn in_plane(&self, x: i64, y: i64) -> u32 {
+        let r = self.region();
+        ((x - r.min[0]) as usize + self.nx * (y - r.min[1]) as usize) as u32
+    }
+
+    /// Makes plane `z` the next to compute, unless it is held or next already: planes
+    /// skipped over are not computed, and the ring starts over if `z` lies below it.
+    pub fn seek(&mut self, z: i64) {
+        if z < self.lo || z > self.hi {
+            self.lo = z;
+            self.hi = z;
         }
     }
-}
 
-impl GradientField {
-    #[inline]
-    pub fn at(&self, o: usize) -> [f64; 3] {
-        [self.gx[o] as f64, self.gy[o] as f64, self.gz[o] as f64]
-    }
-
-    #[inline]
-    pub fn norm(&self, o: usize) -> f64 {
-        let g = self.at(o);
-        (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()
-    }
-}
-
-/// The flat pass: `g` by central differences over `region` (which `field` must contain grown
-/// by one voxel), and the offsets (into the gradient arrays) of the voxels of `core` with
-/// `|g|² > floor2`, in x-fastest order; with `hist`, every core voxel's `|g|²` is counted too.
-/// This is the only per-voxel work of Step 1.
-#[allow(clippy::too_many_arguments)]
-pub fn gradient_pass(
-    field: &Field,
-    region: &Extent,
-    core: &Extent,
-    half: [f32; 3],
-    floor2: f32,
-    out: &mut GradientField,
-    candidates: &mut Vec<usize>,
-    mut hist: Option<&mut super::sigma::GradientHistogram>,
-) {
-    debug_assert!(field.extent.contains_extent(&region.pad_by([1, 1, 1])));
-    let len = region.len() as usize;
-    // Every entry is written below: no need to clear what is reused.
-    for v in [&mut out.gx, &mut out.gy, &mut out.gz] {
-        v.resize(len, 0.0);
-    }
-    let st = region.strides();
-    out.extent = *region;
-    out.sy = st[1];
-    out.sz = st[2];
-    candidates.clear();
-    let nx = region.shape()[0] as usize;
-    let (sy, sz) = (field.sy, field.sz);
-    let f = field.values;
-    let cx0 = (core.min[0] - region.min[0]) as usize;
-    let cx1 = (core.max[0] - region.min[0]) as usize;
-    let mut row = 0usize;
-    for z in region.min[2]..region.max[2] {
-        for y in region.min[1]..region.max[1] {
+    /// Computes the next plane from `field` (which must hold the region grown by one voxel),
+    /// `half` the central-difference coefficients `1/(2 s_i)`; with `scan`, in a plane of its
+    /// core, lists the candidates (and counts the histogram). The only per-voxel work of
+    /// Step 1.
+    pub fn push_plane(&mut self, field: &Field, half: [f32; 3], mut scan: Option<Scan>) {
+        let region = self.region();
+        let z = self.hi;
+        debug_assert!(z < region.max[2]);
+        debug_assert!(field.extent.contains_extent(&region.pad_by([1, 1, 1])));
+        let nx = self.nx;
+        let (sy, sz) = (field.sy, field.sz);
+        let f = field.values;
+        let base = self.slot(z);
+        let scan_rows = scan
+            .as_ref()
+            .filter(|s| z >= s.core.min[2] && z < s.core.max[2])
+            .map(|s| {
+                (
+                    s.core.min[1],
+                    s.core.max[1],
+                    (s.core.min[0] - region.min[0]) as usize,
+                    (s.core.max[0] - region.min[0]) as usize,
+                )
+            });
+        for (row, y) in (region.min[1]..region.max[1]).enumerate() {
             let i0 = field.offset([region.min[0], y, z]);
             let xm = &f[i0 - 1..i0 - 1 + nx];
             let xp = &f[i0 + 1..i0 + 1 + nx];
@@ -137,30 +187,96 @@ pub fn gradient_pass(
             let yp = &f[i0 + sy..i0 + sy + nx];
             let zm = &f[i0 - sz..i0 - sz + nx];
             let zp = &f[i0 + sz..i0 + sz + nx];
-            let o0 = row * nx;
-            let gx = &mut out.gx[o0..o0 + nx];
-            let gy = &mut out.gy[o0..o0 + nx];
-            let gz = &mut out.gz[o0..o0 + nx];
+            let o0 = base + row * nx;
+            let gx = &mut self.gx[o0..o0 + nx];
+            let gy = &mut self.gy[o0..o0 + nx];
+            let gz = &mut self.gz[o0..o0 + nx];
             for x in 0..nx {
                 gx[x] = (xp[x] - xm[x]) * half[0];
                 gy[x] = (yp[x] - ym[x]) * half[1];
                 gz[x] = (zp[x] - zm[x]) * half[2];
             }
-            let in_core =
-                y >= core.min[1] && y < core.max[1] && z >= core.min[2] && z < core.max[2];
-            if in_core {
-                for x in cx0..cx1 {
-                    let m2 = gx[x] * gx[x] + gy[x] * gy[x] + gz[x] * gz[x];
-                    if m2 > floor2 {
-                        candidates.push(o0 + x);
-                    }
-                    if let Some(h) = hist.as_deref_mut() {
-                        h.add_squared(m2);
-                    }
+            let (Some((y0, y1, cx0, cx1)), Some(s)) = (scan_rows, scan.as_mut()) else {
+                continue;
+            };
+            if y < y0 || y >= y1 {
+                continue;
+            }
+            let (gx, gy, gz) = (&gx[cx0..cx1], &gy[cx0..cx1], &gz[cx0..cx1]);
+            let q0 = (row * nx + cx0) as u32;
+            let x0 = region.min[0] + cx0 as i64;
+            for (i, ((&a, &b), &c)) in gx.iter().zip(gy).zip(gz).enumerate() {
+                let m2 = a * a + b * b + c * c;
+                if m2 > s.floor2 {
+                    s.candidates.push(Candidate {
+                        x: x0 + i as i64,
+                        y,
+                        q: q0 + i as u32,
+                    });
                 }
             }
-            row += 1;
+            if let Some(h) = s.hist.as_deref_mut() {
+                for ((&a, &b), &c) in gx.iter().zip(gy).zip(gz) {
+                    h.add_squared(a * a + b * b + c * c);
+                }
+            }
         }
+        self.hi = z + 1;
+        self.lo = self.lo.max(self.hi - RING as i64);
+    }
+
+    /// The slots of planes `z − 2 ..= z + 2` (clamped to the region), for [`Self::around`].
+    #[inline]
+    pub fn planes(&self, z: i64) -> [usize; RING] {
+        let r = self.region();
+        std::array::from_fn(|k| self.slot((z + k as i64 - 2).clamp(r.min[2], r.max[2] - 1)))
+    }
+
+    /// The gradient around the voxel at in-plane offset `q` of the plane whose
+    /// [`Self::planes`] are given; the planes a caller reads (`z ± 1` for trilinear
+    /// interpolation, `z ± 2` for Catmull-Rom and the blur profile) must be held.
+    #[inline]
+    pub fn around(&self, planes: &[usize; RING], q: u32) -> Around<'_> {
+        Around {
+            gx: &self.gx,
+            gy: &self.gy,
+            gz: &self.gz,
+            plane: planes.map(|p| p + q as usize),
+            sy: self.nx,
+        }
+    }
+}
+
+/// The gradient around one voxel `v` of a [`GradientRing`]: offsets of `v + (0, 0, dz)` for
+/// `dz = −2..=2`.
+#[derive(Clone, Copy)]
+pub struct Around<'a> {
+    pub gx: &'a [f32],
+    pub gy: &'a [f32],
+    pub gz: &'a [f32],
+    pub plane: [usize; RING],
+    pub sy: usize,
+}
+
+impl Around<'_> {
+    /// The array offset of `v + d`, `d` within ±2 on z.
+    #[inline]
+    pub fn offset(&self, d: [isize; 3]) -> usize {
+        (self.plane[(d[2] + 2) as usize] as isize + d[0] + d[1] * self.sy as isize) as usize
+    }
+
+    /// `g(v + d)`.
+    #[inline]
+    pub fn at(&self, d: [isize; 3]) -> [f64; 3] {
+        let o = self.offset(d);
+        [self.gx[o] as f64, self.gy[o] as f64, self.gz[o] as f64]
+    }
+
+    /// `|g(v + d)|`.
+    #[inline]
+    pub fn norm(&self, d: [isize; 3]) -> f64 {
+        let g = self.at(d);
+        (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()
     }
 }
 
@@ -263,42 +379,79 @@ mod tests {
     }
 
     #[test]
-    fn flat_pass_matches_pointwise_gradient_and_lists_candidates_in_order() {
+    fn ring_planes_match_the_pointwise_gradient_and_list_candidates_in_order() {
         let s = [1.0, 0.7, 1.3];
-        let ext = Extent::new([0, 0, 0], [9, 8, 7]);
+        let ext = Extent::new([0, 0, 0], [11, 10, 12]);
         let vals: Vec<f32> = ext
             .points()
             .map(|p| ((p[0] * 5 + p[1] * 11 + p[2] * 3).rem_euclid(7)) as f32)
             .collect();
         let field = Field::new(&vals, ext);
-        let core = Extent::new([2, 2, 2], [7, 6, 5]);
-        let region = core.pad_by([1, 1, 1]);
+        let core = Extent::new([3, 3, 3], [8, 7, 9]);
+        let region = core.pad_by([2, 2, 2]);
         let steps = Steps::new(s);
-        let mut gf = GradientField::default();
-        let mut cand = Vec::new();
+        let half = steps.half.map(|h| h as f32);
         let floor: f32 = 3.0;
-        gradient_pass(
-            &field,
-            &region,
-            &core,
-            steps.half.map(|h| h as f32),
-            floor * floor,
-            &mut gf,
-            &mut cand,
-            None,
-        );
-        let mut want = Vec::new();
-        for p in region.points() {
-            let o = region.offset_of(p);
-            let g = gradient_at(&field, field.offset(p), &steps);
-            for (a, b) in gf.at(o).iter().zip(g) {
-                assert!((a - b).abs() < 1e-5);
+        let mut ring = GradientRing::default();
+        ring.reset(region);
+        let mut hist = crate::stage::edges::sigma::GradientHistogram::default();
+        let (mut got, mut want) = (Vec::new(), Vec::new());
+        // `g(v + d)` through the ring against central differences at every |d| ≤ 2 held.
+        let check_around = |ring: &GradientRing, z: i64| {
+            let planes = ring.planes(z);
+            for y in core.min[1]..core.max[1] {
+                for x in core.min[0]..core.max[0] {
+                    let g = ring.around(&planes, ring.in_plane(x, y));
+                    for d in Extent::new([-2, -2, -2], [3, 3, 3]).points() {
+                        let p = [x + d[0], y + d[1], z + d[2]];
+                        let w = gradient_at(&field, field.offset(p), &steps);
+                        let d = d.map(|c| c as isize);
+                        for (a, b) in g.at(d).iter().zip(w) {
+                            assert!((a - b).abs() < 1e-5, "{p:?}");
+                        }
+                    }
+                }
             }
-            if core.contains(p) && gf.norm(o) > floor as f64 {
-                want.push(o);
+        };
+        for z in region.min[2]..region.max[2] {
+            let mut cand = Vec::new();
+            ring.push_plane(
+                &field,
+                half,
+                Some(Scan {
+                    core: &core,
+                    floor2: floor * floor,
+                    candidates: &mut cand,
+                    hist: Some(&mut hist),
+                }),
+            );
+            got.extend(cand.iter().map(|c| (c.x, c.y, z, c.q)));
+            for y in core.min[1]..core.max[1] {
+                for x in core.min[0]..core.max[0] {
+                    let g = gradient_at(&field, field.offset([x, y, z]), &steps);
+                    if core.contains([x, y, z])
+                        && (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt() > floor as f64
+                    {
+                        want.push((x, y, z, ring.in_plane(x, y)));
+                    }
+                }
+            }
+            if z >= core.min[2] + 2 && z < core.max[2] + 2 {
+                assert!(ring.holds(z - 4, z + 1));
+                check_around(&ring, z - 2);
             }
         }
-        assert!(!want.is_empty());
-        assert_eq!(cand, want);
+        assert!(!want.is_empty() && want.len() < core.len() as usize);
+        assert_eq!(got, want);
+        assert_eq!(hist.total(), core.len());
+        // Back to the middle of the region: the ring starts over there.
+        let z = core.min[2] + 2;
+        ring.seek(z - 2);
+        assert!(!ring.holds(z - 2, z + 3));
+        while ring.next_plane() < z + 3 {
+            ring.push_plane(&field, half, None);
+        }
+        assert!(ring.holds(z - 2, z + 3));
+        check_around(&ring, z);
     }
 }

@@ -45,7 +45,9 @@ pub mod smooth;
 pub mod subvoxel;
 
 use crate::grid::{Extent, global_index};
-use derivatives::{Field, GradientField, Steps, gradient_pass, gradient4_at, phi_at};
+use derivatives::{
+    Around, Candidate, Field, GradientRing, RING, Scan, Steps, gradient4_at, phi_at,
+};
 pub use sigma::{
     BlurEstimate, BlurSample, DataThresholds, GradientHistogram, Thresholds, data_thresholds,
     estimate_blur, estimate_sigma, estimation_floors, field_sigma, noise_low, thresholds,
@@ -309,11 +311,11 @@ pub struct EdgeScratch {
     smoothed: Vec<f32>,
     tmp_a: Vec<f32>,
     tmp_b: Vec<f32>,
-    gradient: GradientField,
-    candidates: Vec<usize>,
+    ring: GradientRing,
+    /// The candidates of the plane just computed, and of the plane before it.
+    next: Vec<Candidate>,
+    candidates: Vec<Candidate>,
     maxima: Vec<Maximum>,
-    /// Per gradient-array entry: the maximum there, or NONE (all NONE between calls).
-    slots: Vec<u32>,
     /// `φ` per grid point of the brick, NaN until computed.
     phi: Vec<f32>,
 }
@@ -321,8 +323,8 @@ pub struct EdgeScratch {
 /// An edge-voxel found by the non-maximum suppression.
 #[derive(Clone, Copy)]
 struct Maximum {
-    /// Offset in the gradient arrays.
-    o: usize,
+    /// Offset within a plane of the gradient ring.
+    q: u32,
     /// Voxel (global coordinates) and its global index.
     v: [i64; 3],
     index: u64,
@@ -424,6 +426,188 @@ pub fn survey(
     })
 }
 
+/// What every voxel's sub-steps share.
+struct Ctx<'a> {
+    params: &'a EdgeParams,
+    field: Field<'a>,
+    steps: Steps,
+    d: f64,
+    inv_spacing: [f64; 3],
+    needs_phi: bool,
+}
+
+impl Ctx<'_> {
+    /// The gradient line through a voxel of gradient `g`: `|g|`, e, t, dir (voxels per unit
+    /// s), t·dir.
+    #[inline]
+    #[allow(clippy::type_complexity)]
+    fn line(&self, g: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
+        let m = norm(g);
+        let inv = 1.0 / m;
+        let e = g.map(|c| c * inv);
+        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
+        let t = self.d / emax;
+        let dir: [f64; 3] = std::array::from_fn(|i| e[i] * self.inv_spacing[i]);
+        (m, e, t, dir, dir.map(|c| c * t))
+    }
+
+    /// The non-maximum suppression at a voxel: `(|g(v)|, |g(u−)|, |g(u+)|)` if it is an
+    /// edge-voxel.
+    #[inline]
+    fn maximum(&self, g: &Around) -> Option<(f64, f64, f64)> {
+        let (m, _, _, _, delta) = self.line(g.at([0, 0, 0]));
+        let c = norm(interpolate_gradient(g, delta));
+        if m <= c {
+            return None;
+        }
+        let a = norm(interpolate_gradient(g, delta.map(|c| -c)));
+        (m > a).then_some((m, a, c))
+    }
+
+    #[inline]
+    fn sampled(&self, index: u64) -> bool {
+        let n = self.params.blur_every;
+        if n == 0 {
+            return false;
+        }
+        let h = mix(index);
+        // The same test as `is_multiple_of`, without a division in the common case.
+        if n.is_power_of_two() {
+            h & (n - 1) == 0
+        } else {
+            h.is_multiple_of(n)
+        }
+    }
+
+    /// Steps 4a–4c at an edge-voxel: sub-voxel point, normal, blur estimate.
+    fn point(
+        &self,
+        g: &Around,
+        mx: &Maximum,
+        phi: &mut PhiCache,
+        stats: &mut EdgeStats,
+    ) -> EdgePoint {
+        let Maximum {
+            v, index, m, a, c, ..
+        } = *mx;
+        let (field, steps, params) = (&self.field, &self.steps, self.params);
+        let spacing = params.spacing;
+        let (_, e, t, dir, delta) = self.line(g.at([0, 0, 0]));
+        let fo = field.offset(v);
+        let po = if self.needs_phi {
+            phi.extent.offset_of(v)
+        } else {
+            0
+        };
+
+        // 4a. The sub-voxel point, as a parameter s along the gradient line.
+        let s_par = parabola_offset(a, m, c, t);
+        let (ac, cc) = (
+            norm(interpolate_gradient_cubic(g, delta.map(|c| -c))),
+            norm(interpolate_gradient_cubic(g, delta)),
+        );
+        let s_gauss = gaussian_offset(ac, m, cc, t);
+        let found = match params.subvoxel {
+            Subvoxel::Parabola => Some(s_par),
+            Subvoxel::Gaussian => s_gauss,
+            Subvoxel::ZeroCrossing => {
+                let mut block = [0.0f64; 27];
+                for (k, b) in block.iter_mut().enumerate() {
+                    let dd = [
+                        (k % 3) as isize - 1,
+                        ((k / 3) % 3) as isize - 1,
+                        (k / 9) as isize - 1,
+                    ];
+                    *b = phi.get(
+                        offset_by(po, dd, phi.sy, phi.sz),
+                        field,
+                        offset_by(fo, dd, field.sy, field.sz),
+                        steps,
+                    );
+                }
+                zero_crossing(&block, dir, t, s_par)
+            }
+        };
+        let s = found.unwrap_or_else(|| {
+            stats.fallbacks += 1;
+            s_par
+        });
+        let pd = dir.map(|c| c * s);
+
+        // 4b. The normal at p.
+        let (base, frac) = cells(pd);
+        let mut corners = [[0.0f64; 3]; 8];
+        for (k, corner) in corners.iter_mut().enumerate() {
+            let dd = [
+                base[0] + (k & 1) as isize,
+                base[1] + ((k >> 1) & 1) as isize,
+                base[2] + ((k >> 2) & 1) as isize,
+            ];
+            let fc = offset_by(fo, dd, field.sy, field.sz);
+            *corner = match params.normals {
+                Normals::Gradient => gradient4_at(field, fc, steps),
+                Normals::Paper => {
+                    let pc = offset_by(po, dd, phi.sy, phi.sz);
+                    let fst = [1, field.sy, field.sz];
+                    let pst = [1, phi.sy, phi.sz];
+                    std::array::from_fn(|i| {
+                        let up = phi.get(pc + pst[i], field, fc + fst[i], steps);
+                        let down = phi.get(pc - pst[i], field, fc - fst[i], steps);
+                        (up - down) * steps.half[i]
+                    })
+                }
+            };
+        }
+        let nv: [f64; 3] = std::array::from_fn(|i| {
+            let c: [f64; 8] = std::array::from_fn(|k| corners[k][i]);
+            subvoxel::trilinear(&c, frac)
+        });
+        let nl = norm(nv);
+        let nv = if nl > 0.0 && nl.is_finite() {
+            nv.map(|x| x / nl)
+        } else {
+            e
+        };
+
+        let p: [f64; 3] = std::array::from_fn(|i| v[i] as f64 + pd[i]);
+
+        // 4c. The blur estimate, for a sample of the points that could be strong: grid values
+        // of |g| on the axis k closest to the normal, at v ± 2e_k while the profile's tails
+        // there stand well above noise, else at v ± e_k (sigma.rs).
+        let mut sigma = f32::NAN;
+        if m > params.blur_floor as f64 && self.sampled(index) {
+            let k = (0..3)
+                .max_by(|&x, &y| nv[x].abs().total_cmp(&nv[y].abs()).then(y.cmp(&x)))
+                .unwrap_or(0);
+            let unit =
+                |j: isize| -> [isize; 3] { std::array::from_fn(|i| if i == k { j } else { 0 }) };
+            let (a2, c2) = (g.norm(unit(-2)), g.norm(unit(2)));
+            let (j, aj, cj) = if a2.min(c2) > sigma::WIDE_TAIL * m {
+                (2.0, a2, c2)
+            } else {
+                (1.0, g.norm(unit(-1)), g.norm(unit(1)))
+            };
+            let ne = nv[0] * e[0] + nv[1] * e[1] + nv[2] * e[2];
+            let profile = sigma::Profile {
+                curvature: (m * m / (aj * cj)).ln(),
+                offset: -s_gauss.unwrap_or(s) * ne,
+                step: j * spacing[k] * nv[k],
+            };
+            if let Some(sgm) = sigma::invert_profile(&profile, nv, spacing) {
+                sigma = (sgm / self.d) as f32;
+            }
+        }
+
+        EdgePoint {
+            index,
+            p,
+            n: nv.map(|x| x as f32),
+            g: m as f32,
+            sigma,
+        }
+    }
+}
+
 fn run(
     samples: &[f32],
     sample: &Extent,
@@ -485,23 +669,6 @@ fn run(
         None => Field::new(samples, *sample),
     };
 
-    // 2. The flat pass, on the core grown by the reach of Catmull-Rom and the blur profile.
-    let steps = Steps::new(params.spacing);
-    let grad_extent = core.pad_by([CUBIC_RADIUS.max(PROFILE_RADIUS); 3]);
-    let floor = floor.max(0.0);
-    gradient_pass(
-        &field,
-        &grad_extent,
-        core,
-        steps.half.map(|h| h as f32),
-        floor * floor,
-        &mut scratch.gradient,
-        &mut scratch.candidates,
-        survey.as_deref_mut(),
-    );
-    let gf = &scratch.gradient;
-    out.stats.candidates = scratch.candidates.len() as u64;
-
     let needs_phi = params.subvoxel == Subvoxel::ZeroCrossing || params.normals == Normals::Paper;
     let phi_extent = core.pad_by(
         [INTERPOLATION_RADIUS
@@ -522,240 +689,127 @@ fn run(
         sy: ps[1],
         sz: ps[2],
     };
-
-    let d = params.d();
-    let spacing = params.spacing;
-    let gshape = grad_extent.shape().map(|s| s as usize);
-    let coord = |o: usize| -> [i64; 3] {
-        let l = [
-            o % gshape[0],
-            (o / gshape[0]) % gshape[1],
-            o / (gshape[0] * gshape[1]),
-        ];
-        std::array::from_fn(|i| grad_extent.min[i] + l[i] as i64)
+    let ctx = Ctx {
+        params,
+        field,
+        steps: Steps::new(params.spacing),
+        d: params.d(),
+        inv_spacing: params.spacing.map(|s| 1.0 / s),
+        needs_phi,
     };
-    // The gradient line through the voxel at `o`: e, t, dir (voxels per unit s), t·dir.
-    let inv_spacing = spacing.map(|s| 1.0 / s);
-    let line = |o: usize| {
-        let g = gf.at(o);
-        let m = norm(g);
-        let inv = 1.0 / m;
-        let e = g.map(|c| c * inv);
-        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
-        let t = d / emax;
-        let dir: [f64; 3] = std::array::from_fn(|i| e[i] * inv_spacing[i]);
-        (m, e, t, dir, dir.map(|c| c * t))
-    };
+    let half = ctx.steps.half.map(|h| h as f32);
 
-    // 3. Non-maximum suppression.
+    // 2–3. The sweep: the gradient plane by plane on the core grown by the reach of
+    // Catmull-Rom and the blur profile, the candidates of each core plane, the non-maximum
+    // suppression of a plane once the plane above it is computed and, in the survey, the
+    // sub-voxel work of a plane once the two above it are.
+    let grad_extent = core.pad_by([CUBIC_RADIUS.max(PROFILE_RADIUS); 3]);
+    let floor = floor.max(0.0);
+    let floor2 = floor * floor;
+    let ring = &mut scratch.ring;
+    ring.reset(grad_extent);
+    scratch.next.clear();
+    scratch.candidates.clear();
     scratch.maxima.clear();
-    let sampled =
-        |index: u64| params.blur_every > 0 && mix(index).is_multiple_of(params.blur_every);
     let surveying = survey.is_some();
-    for &o in &scratch.candidates {
-        // The survey uses the sampled maxima only: no need to test the others.
-        let early = surveying.then(|| {
-            let v = coord(o);
-            (v, global_index(params.dims, v))
-        });
-        if early.is_some_and(|(_, index)| !sampled(index)) {
-            continue;
+    let in_core = |z: i64| z >= core.min[2] && z < core.max[2];
+    let mut done = 0;
+    for z in grad_extent.min[2]..grad_extent.max[2] {
+        ring.push_plane(
+            &ctx.field,
+            half,
+            Some(Scan {
+                core,
+                floor2,
+                candidates: &mut scratch.next,
+                hist: survey.as_deref_mut(),
+            }),
+        );
+        out.stats.candidates += scratch.next.len() as u64;
+        let zn = z - 1;
+        if in_core(zn) {
+            let planes = ring.planes(zn);
+            for c in &scratch.candidates {
+                let v = [c.x, c.y, zn];
+                // The survey uses the sampled maxima only: no need to test the others.
+                let early = surveying.then(|| global_index(params.dims, v));
+                if early.is_some_and(|index| !ctx.sampled(index)) {
+                    continue;
+                }
+                if let Some((m, a, cc)) = ctx.maximum(&ring.around(&planes, c.q)) {
+                    scratch.maxima.push(Maximum {
+                        q: c.q,
+                        v,
+                        index: early.unwrap_or_else(|| global_index(params.dims, v)),
+                        m,
+                        a,
+                        c: cc,
+                    });
+                }
+            }
         }
-        let (m, _, _, _, delta) = line(o);
-        let c = norm(interpolate_gradient(gf, o, delta));
-        if m <= c {
-            continue;
-        }
-        let a = norm(interpolate_gradient(gf, o, delta.map(|c| -c)));
-        if m > a {
-            let (v, index) = early.unwrap_or_else(|| {
-                let v = coord(o);
-                (v, global_index(params.dims, v))
-            });
-            scratch.maxima.push(Maximum {
-                o,
-                v,
-                index,
-                m,
-                a,
-                c,
-            });
+        std::mem::swap(&mut scratch.candidates, &mut scratch.next);
+        scratch.next.clear();
+        if surveying && in_core(z - 2) {
+            let planes = ring.planes(z - 2);
+            // The maxima of plane z − 1 (found just above) wait for the next plane.
+            for mx in scratch.maxima[done..].iter().take_while(|mx| mx.v[2] == z - 2) {
+                let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
+                out.points.push(p);
+                done += 1;
+            }
         }
     }
     out.stats.maxima = scratch.maxima.len() as u64;
+    if surveying {
+        return Ok(out);
+    }
 
     // 3b. Pruning: drop what the hysteresis would drop whatever the other bricks hold.
-    if let (Some(pr), None) = (params.prune, &survey) {
-        use crate::stage::hysteresis::{NONE, label_with};
+    if let Some(pr) = params.prune {
         let mx = &scratch.maxima;
-        let slots = &mut scratch.slots;
-        if slots.len() < gf.gx.len() {
-            slots.resize(gf.gx.len(), NONE);
-        }
-        for (i, m) in mx.iter().enumerate() {
-            slots[m.o] = i as u32;
-        }
-        let gst = [1i64, gf.sy as i64, gf.sz as i64];
-        let (local, _) = {
-            let slots = &*slots;
-            label_with(
-                core,
-                params.dims,
-                mx.len(),
-                |i| (mx[i].index, mx[i].m as f32),
-                |i| mx[i].v,
-                |q| {
-                    if !core.contains(q) {
-                        return None;
-                    }
-                    let o: i64 = (0..3).map(|a| (q[a] - grad_extent.min[a]) * gst[a]).sum();
-                    let s = slots[o as usize];
-                    (s != NONE).then_some(s as usize)
-                },
-                pr.t_low,
-                pr.t_high,
-            )
-        };
-        for m in mx {
-            slots[m.o] = NONE;
-        }
+        let (local, _) = crate::stage::hysteresis::label_with(
+            core,
+            params.dims,
+            mx.len(),
+            |i| (mx[i].index, mx[i].m as f32),
+            |i| mx[i].v,
+            pr.t_low,
+            pr.t_high,
+        );
         let keep: Vec<bool> = local
             .strong
             .iter()
             .zip(&local.seam_slot)
-            .map(|(&st, &slot)| st || slot != NONE)
+            .map(|(&st, &slot)| st || slot != crate::stage::hysteresis::NONE)
             .collect();
         let mut i = 0;
         scratch.maxima.retain(|_| {
             let c = local.component[i];
             i += 1;
-            c != NONE && keep[c as usize]
+            c != crate::stage::hysteresis::NONE && keep[c as usize]
         });
         out.stats.pruned = out.stats.maxima - scratch.maxima.len() as u64;
     }
 
+    // 4. The sub-voxel work at the remaining maxima, in order: the gradient planes around
+    // each computed again as the maxima move up through the brick.
     out.points.reserve(scratch.maxima.len());
+    let ring = &mut scratch.ring;
+    let mut planes_of = i64::MIN;
+    let mut planes = [0usize; RING];
     for mx in &scratch.maxima {
-        let Maximum {
-            o,
-            v,
-            index,
-            m,
-            a,
-            c,
-        } = *mx;
-        let (_, e, t, dir, delta) = line(o);
-        let fo = field.offset(v);
-        let po = if needs_phi {
-            phi.extent.offset_of(v)
-        } else {
-            0
-        };
-
-        // 4a. The sub-voxel point, as a parameter s along the gradient line.
-        let s_par = parabola_offset(a, m, c, t);
-        let (ac, cc) = (
-            norm(interpolate_gradient_cubic(gf, o, delta.map(|c| -c))),
-            norm(interpolate_gradient_cubic(gf, o, delta)),
-        );
-        let s_gauss = gaussian_offset(ac, m, cc, t);
-        let found = match params.subvoxel {
-            Subvoxel::Parabola => Some(s_par),
-            Subvoxel::Gaussian => s_gauss,
-            Subvoxel::ZeroCrossing => {
-                let mut block = [0.0f64; 27];
-                for (k, b) in block.iter_mut().enumerate() {
-                    let dd = [
-                        (k % 3) as isize - 1,
-                        ((k / 3) % 3) as isize - 1,
-                        (k / 9) as isize - 1,
-                    ];
-                    *b = phi.get(
-                        offset_by(po, dd, phi.sy, phi.sz),
-                        &field,
-                        offset_by(fo, dd, field.sy, field.sz),
-                        &steps,
-                    );
-                }
-                zero_crossing(&block, dir, t, s_par)
+        let z = mx.v[2];
+        if z != planes_of {
+            ring.seek(z - 2);
+            while ring.next_plane() < z + 3 {
+                ring.push_plane(&ctx.field, half, None);
             }
-        };
-        let s = found.unwrap_or_else(|| {
-            out.stats.fallbacks += 1;
-            s_par
-        });
-        let pd = dir.map(|c| c * s);
-
-        // 4b. The normal at p.
-        let (base, frac) = cells(pd);
-        let mut corners = [[0.0f64; 3]; 8];
-        for (k, corner) in corners.iter_mut().enumerate() {
-            let dd = [
-                base[0] + (k & 1) as isize,
-                base[1] + ((k >> 1) & 1) as isize,
-                base[2] + ((k >> 2) & 1) as isize,
-            ];
-            let fc = offset_by(fo, dd, field.sy, field.sz);
-            *corner = match params.normals {
-                Normals::Gradient => gradient4_at(&field, fc, &steps),
-                Normals::Paper => {
-                    let pc = offset_by(po, dd, phi.sy, phi.sz);
-                    let fst = [1, field.sy, field.sz];
-                    let pst = [1, phi.sy, phi.sz];
-                    std::array::from_fn(|i| {
-                        let up = phi.get(pc + pst[i], &field, fc + fst[i], &steps);
-                        let down = phi.get(pc - pst[i], &field, fc - fst[i], &steps);
-                        (up - down) * steps.half[i]
-                    })
-                }
-            };
+            planes = ring.planes(z);
+            planes_of = z;
         }
-        let nv: [f64; 3] = std::array::from_fn(|i| {
-            let c: [f64; 8] = std::array::from_fn(|k| corners[k][i]);
-            subvoxel::trilinear(&c, frac)
-        });
-        let nl = norm(nv);
-        let nv = if nl > 0.0 && nl.is_finite() {
-            nv.map(|x| x / nl)
-        } else {
-            e
-        };
-
-        let p: [f64; 3] = std::array::from_fn(|i| v[i] as f64 + pd[i]);
-
-        // 4c. The blur estimate, for a sample of the points that could be strong: grid values
-        // of |g| on the axis k closest to the normal, at v ± 2e_k while the profile's tails
-        // there stand well above noise, else at v ± e_k (sigma.rs).
-        let mut sigma = f32::NAN;
-        if m > params.blur_floor as f64 && sampled(index) {
-            let k = (0..3)
-                .max_by(|&x, &y| nv[x].abs().total_cmp(&nv[y].abs()).then(y.cmp(&x)))
-                .unwrap_or(0);
-            let sk = [1, gf.sy, gf.sz][k];
-            let (a2, c2) = (gf.norm(o - 2 * sk), gf.norm(o + 2 * sk));
-            let (j, aj, cj) = if a2.min(c2) > sigma::WIDE_TAIL * m {
-                (2.0, a2, c2)
-            } else {
-                (1.0, gf.norm(o - sk), gf.norm(o + sk))
-            };
-            let ne = nv[0] * e[0] + nv[1] * e[1] + nv[2] * e[2];
-            let profile = sigma::Profile {
-                curvature: (m * m / (aj * cj)).ln(),
-                offset: -s_gauss.unwrap_or(s) * ne,
-                step: j * spacing[k] * nv[k],
-            };
-            if let Some(sgm) = sigma::invert_profile(&profile, nv, spacing) {
-                sigma = (sgm / d) as f32;
-            }
-        }
-
-        out.points.push(EdgePoint {
-            index,
-            p,
-            n: nv.map(|x| x as f32),
-            g: m as f32,
-            sigma,
-        });
+        let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
+        out.points.push(p);
     }
     Ok(out)
 }

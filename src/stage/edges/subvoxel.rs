@@ -15,7 +15,7 @@
 //! samples (the log-parabola) is exact for the Gaussian gradient profile of a blurred step
 //! whatever its sub-voxel offset, and with `g(u±)` by Catmull-Rom it reaches ≈ 0.002.
 
-use super::derivatives::GradientField;
+use super::derivatives::Around;
 
 /// The cell (`-1`: `[v−1, v]`, `0`: `[v, v+1]`) and the fraction inside it for a displacement
 /// `delta` (voxels, within `[−1, 1]`) from `v`.
@@ -48,27 +48,29 @@ pub fn cells(delta: [f64; 3]) -> ([isize; 3], [f64; 3]) {
     ([c[0].0, c[1].0, c[2].0], [c[0].1, c[1].1, c[2].1])
 }
 
-/// The gradient vector trilinearly interpolated (component-wise) at `v + delta`, `o` the
-/// offset of `v` in `gf`.
+/// The gradient vector trilinearly interpolated (component-wise) at `v + delta`, `g` the
+/// gradient around `v`.
 #[inline]
-pub fn interpolate_gradient(gf: &GradientField, o: usize, delta: [f64; 3]) -> [f64; 3] {
+pub fn interpolate_gradient(g: &Around, delta: [f64; 3]) -> [f64; 3] {
     let (b, f) = cells(delta);
-    let base = (o as isize + b[0] + b[1] * gf.sy as isize + b[2] * gf.sz as isize) as usize;
+    let p0 = g.offset(b);
+    let p1 = g.offset([b[0], b[1], b[2] + 1]);
+    let sy = g.sy;
     let corners = [
-        base,
-        base + 1,
-        base + gf.sy,
-        base + gf.sy + 1,
-        base + gf.sz,
-        base + gf.sz + 1,
-        base + gf.sz + gf.sy,
-        base + gf.sz + gf.sy + 1,
+        p0,
+        p0 + 1,
+        p0 + sy,
+        p0 + sy + 1,
+        p1,
+        p1 + 1,
+        p1 + sy,
+        p1 + sy + 1,
     ];
     let comp = |arr: &[f32]| -> f64 {
         let c: [f64; 8] = std::array::from_fn(|k| arr[corners[k]] as f64);
         trilinear(&c, f)
     };
-    [comp(&gf.gx), comp(&gf.gy), comp(&gf.gz)]
+    [comp(g.gx), comp(g.gy), comp(g.gz)]
 }
 
 /// Index into a 3×3×3 block (offsets −1..=1, x fastest) of the corner `d` of a cell.
@@ -91,21 +93,19 @@ pub fn block_trilinear(block: &[f64; 27], delta: [f64; 3]) -> f64 {
     trilinear(&c, f)
 }
 
-/// The gradient vector interpolated by tricubic Catmull-Rom at `v + delta` (`o` the offset of
-/// `v` in `gf`, which must hold `v ± 2`).
-pub fn interpolate_gradient_cubic(gf: &GradientField, o: usize, delta: [f64; 3]) -> [f64; 3] {
+/// The gradient vector interpolated by tricubic Catmull-Rom at `v + delta`, `g` the gradient
+/// around `v` (which must hold `v ± 2`).
+pub fn interpolate_gradient_cubic(g: &Around, delta: [f64; 3]) -> [f64; 3] {
     let (b, f) = cells(delta);
     let (wx, wy, wz) = (catmull_rom(f[0]), catmull_rom(f[1]), catmull_rom(f[2]));
     // The first of the 4×4×4 nodes: one before the cell on each axis.
-    let first =
-        (o as isize + (b[0] - 1) + (b[1] - 1) * gf.sy as isize + (b[2] - 1) * gf.sz as isize)
-            as usize;
     let mut acc = [0.0f64; 3];
     for (k, wzk) in wz.iter().enumerate() {
+        let first = g.offset([b[0] - 1, b[1] - 1, b[2] - 1 + k as isize]);
         for (j, wyj) in wy.iter().enumerate() {
             let w = wzk * wyj;
-            let r = first + k * gf.sz + j * gf.sy;
-            for (a, arr) in acc.iter_mut().zip([&gf.gx, &gf.gy, &gf.gz]) {
+            let r = first + j * g.sy;
+            for (a, arr) in acc.iter_mut().zip([g.gx, g.gy, g.gz]) {
                 let row = &arr[r..r + 4];
                 *a += w
                     * (wx[0] * row[0] as f64
@@ -274,20 +274,64 @@ mod tests {
                 p[2] * p[2] * 0.3 - p[0] * p[1],
             ]
         };
-        let mut gf = GradientField::default();
-        let st = ext.strides();
-        gf.extent = ext;
-        gf.sy = st[1];
-        gf.sz = st[2];
+        let (mut gx, mut gy, mut gz) = (Vec::new(), Vec::new(), Vec::new());
         for p in ext.points() {
             let v = f(p.map(|c| c as f64));
-            gf.gx.push(v[0] as f32);
-            gf.gy.push(v[1] as f32);
-            gf.gz.push(v[2] as f32);
+            gx.push(v[0] as f32);
+            gy.push(v[1] as f32);
+            gz.push(v[2] as f32);
         }
-        let o = ext.offset_of([0, 0, 0]);
+        let g = Around {
+            gx: &gx,
+            gy: &gy,
+            gz: &gz,
+            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
+            sy: ext.strides()[1],
+        };
         for d in [[0.3, -0.7, 0.9], [-1.0, 0.5, 0.0], [0.99, 0.99, -0.99]] {
-            let got = interpolate_gradient_cubic(&gf, o, d);
+            let got = interpolate_gradient_cubic(&g, d);
+            let want = f(d);
+            for i in 0..3 {
+                assert!(
+                    (got[i] - want[i]).abs() < 1e-5,
+                    "{d:?}: {got:?} vs {want:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn trilinear_gradient_interpolation_is_exact_on_an_affine_gradient_field() {
+        use crate::grid::Extent;
+        let ext = Extent::new([-2, -2, -2], [3, 3, 3]);
+        let f = |p: [f64; 3]| -> [f64; 3] {
+            [
+                1.0 + 0.5 * p[0] - p[1] + 0.25 * p[2],
+                -2.0 + 0.75 * p[1],
+                0.5 - p[0] + 2.0 * p[2],
+            ]
+        };
+        let (mut gx, mut gy, mut gz) = (Vec::new(), Vec::new(), Vec::new());
+        for p in ext.points() {
+            let v = f(p.map(|c| c as f64));
+            gx.push(v[0] as f32);
+            gy.push(v[1] as f32);
+            gz.push(v[2] as f32);
+        }
+        let g = Around {
+            gx: &gx,
+            gy: &gy,
+            gz: &gz,
+            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
+            sy: ext.strides()[1],
+        };
+        for d in [
+            [0.3, -0.7, 0.9],
+            [-1.0, 0.5, 0.0],
+            [0.99, -0.01, -0.99],
+            [0.0; 3],
+        ] {
+            let got = interpolate_gradient(&g, d);
             let want = f(d);
             for i in 0..3 {
                 assert!(
