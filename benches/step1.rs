@@ -382,8 +382,10 @@ fn step1(volume: &dyn Volume, values: &[f64], brick: [u64; 3], driver: &Driver) 
         .iter()
         .map(|b| hysteresis::local_components(b, t_low, t_high))
         .unzip();
+    let t_loc = t0.elapsed().as_secs_f64();
     let resolved = hysteresis::resolve(&grid, &seams)?;
     drop(seams);
+    let t_res = t0.elapsed().as_secs_f64();
     let mut points: Vec<EdgePoint> = bricks
         .iter()
         .zip(&locals)
@@ -391,12 +393,21 @@ fn step1(volume: &dyn Volume, values: &[f64], brick: [u64; 3], driver: &Driver) 
         .flat_map(|((b, l), r)| hysteresis::keep(b, l, r))
         .collect();
     drop((bricks, locals, resolved));
+    let t_keep = t0.elapsed().as_secs_f64();
     points.sort_unstable_by_key(|e| e.index);
+    let t_sort = t0.elapsed().as_secs_f64();
     let mut by_brick: Vec<Vec<u32>> = vec![Vec::new(); grid.len() as usize];
     for (k, e) in points.iter().enumerate() {
         by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
     }
     let hysteresis = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "hyst: local {t_loc:.3} resolve {:.3} keep {:.3} sort {:.3} by_brick {:.3}",
+        t_res - t_loc,
+        t_keep - t_res,
+        t_sort - t_keep,
+        hysteresis - t_sort
+    );
     Ok(Step1 {
         survey,
         detect,

@@ -80,9 +80,14 @@ impl UnionFind {
     }
 
     fn union(&mut self, a: u32, b: u32) {
-        let (mut a, mut b) = (self.find(a), self.find(b));
+        let (a, b) = (self.find(a), self.find(b));
+        self.link(a, b);
+    }
+
+    /// Joins the trees of roots `a` and `b`; returns the root of the joined tree.
+    fn link(&mut self, mut a: u32, mut b: u32) -> u32 {
         if a == b {
-            return;
+            return a;
         }
         if self.size[a as usize] < self.size[b as usize]
             || (self.size[a as usize] == self.size[b as usize] && b < a)
@@ -91,6 +96,7 @@ impl UnionFind {
         }
         self.parent[b as usize] = a;
         self.size[a as usize] += self.size[b as usize];
+        a
     }
 }
 
@@ -134,10 +140,11 @@ pub fn label_points(
 /// [`label_points`] with the caller's coordinates (`coord(i)`, global voxel, consistent with
 /// the indices) — `detect` knows them already.
 ///
-/// The points are sorted, so each core row `(y, z)` holds a run of them in increasing `x`;
-/// the preceding neighbours of a point lie in the row itself (`x − 1`: the point before it)
-/// and in four earlier rows (`(y − 1, z)`, `(y − 1 ..= y + 1, z − 1)`), each scanned by a
-/// cursor that only moves forward.
+/// The points are sorted, so they come plane (`z`) by plane, each plane in x-fastest order:
+/// a point's 13 preceding neighbours lie in its own plane (`(x − 1, y)`, `(x − 1 ..= x + 1,
+/// y − 1)`) and in the plane below. The candidates of those two planes are kept in two
+/// dense slot planes over the core (grown by one voxel in x and y, so that no neighbour
+/// needs a bounds test), which a few hundred kilobytes hold for any core of 128².
 pub fn label_with(
     core: &Extent,
     dims: [u64; 3],
@@ -149,67 +156,58 @@ pub fn label_with(
 ) -> (LocalComponents, Seam) {
     let core = *core;
     let shape = core.shape().map(|s| s as usize);
-    let rows = shape[1] * shape[2];
-    let row_of =
-        |v: [i64; 3]| (v[1] - core.min[1]) as usize + shape[1] * (v[2] - core.min[2]) as usize;
-    // Where each core row starts in the sorted points.
-    let mut row_begin = vec![0u32; rows + 1];
-    for i in 0..n {
-        row_begin[row_of(coord(i)) + 1] += 1;
-    }
-    for r in 0..rows {
-        row_begin[r + 1] += row_begin[r];
-    }
+    let w = shape[0] + 2;
+    let plane = w * (shape[1] + 2);
+    let pos =
+        |v: [i64; 3]| (v[0] - core.min[0] + 1) as usize + w * (v[1] - core.min[1] + 1) as usize;
     let candidate = |i: usize| point(i).1 as f64 > t_low;
     let mut uf = UnionFind::new(n);
-    for r in 0..rows {
-        let (b, e) = (row_begin[r] as usize, row_begin[r + 1] as usize);
-        if b == e {
-            continue;
+    let mut slots = vec![NONE; 2 * plane];
+    // Per slot plane: the z it holds and the range of points of that plane.
+    let mut held = [(i64::MIN, 0usize, 0usize); 2];
+    let same = [1, w + 1, w, w - 1];
+    let mut b = 0;
+    while b < n {
+        let z = coord(b)[2];
+        let mut e = b + 1;
+        while e < n && coord(e)[2] == z {
+            e += 1;
         }
-        let (y, z) = (r % shape[1], r / shape[1]);
-        // The earlier rows holding preceding neighbours: [cursor, end).
-        let mut near = [(0usize, 0usize); 4];
-        let mut k = 0;
-        let mut add = |rr: usize| {
-            near[k] = (row_begin[rr] as usize, row_begin[rr + 1] as usize);
-            k += 1;
-        };
-        if y > 0 {
-            add(r - 1);
+        let sp = (z & 1) as usize;
+        let (lo, hi) = slots.split_at_mut(plane);
+        let (cur, below) = if sp == 0 { (lo, &*hi) } else { (hi, &*lo) };
+        // This slot plane held plane z − 2 or older: empty it.
+        for j in held[sp].1..held[sp].2 {
+            cur[pos(coord(j))] = NONE;
         }
-        if z > 0 {
-            let below = r - shape[1];
-            if y > 0 {
-                add(below - 1);
-            }
-            add(below);
-            if y + 1 < shape[1] {
-                add(below + 1);
-            }
-        }
-        let near = &mut near[..k];
+        held[sp] = (z, b, e);
+        let adjacent = held[1 - sp].0 == z - 1;
         for i in b..e {
             if !candidate(i) {
                 continue;
             }
-            let x = coord(i)[0];
-            if i > b && coord(i - 1)[0] == x - 1 && candidate(i - 1) {
-                uf.union(i as u32, (i - 1) as u32);
-            }
-            for (cur, end) in near.iter_mut() {
-                while *cur < *end && coord(*cur)[0] < x - 1 {
-                    *cur += 1;
+            let p = pos(coord(i));
+            cur[p] = i as u32;
+            // The root of i's tree so far (i is new: its own).
+            let mut root = i as u32;
+            let mut join = |j: u32| {
+                if j != NONE {
+                    let r = uf.find(j);
+                    root = uf.link(root, r);
                 }
-                let mut j = *cur;
-                while j < *end && coord(j)[0] <= x + 1 {
-                    if candidate(j) {
-                        uf.union(i as u32, j as u32);
-                    }
-                    j += 1;
+            };
+            for d in same {
+                join(cur[p - d]);
+            }
+            if adjacent {
+                for r in [p - w, p, p + w] {
+                    join(below[r - 1]);
+                    join(below[r]);
+                    join(below[r + 1]);
                 }
             }
         }
+        b = e;
     }
 
     // Components and seam slots, numbered in order of first appearance.

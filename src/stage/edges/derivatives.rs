@@ -76,6 +76,8 @@ pub struct GradientRing {
     gx: Vec<f32>,
     gy: Vec<f32>,
     gz: Vec<f32>,
+    /// One row's `|g|²`.
+    m2: Vec<f32>,
     /// The planes held: `[lo, hi)`, global `z`, at most [`RING`] of them.
     lo: i64,
     hi: i64,
@@ -179,6 +181,8 @@ impl GradientRing {
                     (s.core.max[0] - region.min[0]) as usize,
                 )
             });
+        self.m2.resize(nx, 0.0);
+        let m2_row = &mut self.m2;
         for (row, y) in (region.min[1]..region.max[1]).enumerate() {
             let i0 = field.offset([region.min[0], y, z]);
             let xm = &f[i0 - 1..i0 - 1 + nx];
@@ -203,21 +207,44 @@ impl GradientRing {
                 continue;
             }
             let (gx, gy, gz) = (&gx[cx0..cx1], &gy[cx0..cx1], &gz[cx0..cx1]);
+            let m2 = &mut m2_row[..cx1 - cx0];
+            for (((m, &a), &b), &c) in m2.iter_mut().zip(gx).zip(gy).zip(gz) {
+                *m = a * a + b * b + c * c;
+            }
+            // The candidates, eight voxels to a test: most voxels of a CT volume lie inside
+            // materials, where a test per voxel would be noise to the branch predictor.
             let q0 = (row * nx + cx0) as u32;
             let x0 = region.min[0] + cx0 as i64;
-            for (i, ((&a, &b), &c)) in gx.iter().zip(gy).zip(gz).enumerate() {
-                let m2 = a * a + b * b + c * c;
-                if m2 > s.floor2 {
-                    s.candidates.push(Candidate {
-                        x: x0 + i as i64,
-                        y,
-                        q: q0 + i as u32,
-                    });
+            let floor2 = s.floor2;
+            let mut push = |i: usize| {
+                s.candidates.push(Candidate {
+                    x: x0 + i as i64,
+                    y,
+                    q: q0 + i as u32,
+                })
+            };
+            let mut chunks = m2.chunks_exact(8);
+            for (c, chunk) in (&mut chunks).enumerate() {
+                if chunk.iter().fold(false, |any, &m| any | (m > floor2)) {
+                    let mut mask = 0u32;
+                    for j in 0..8 {
+                        mask |= ((chunk[j] > floor2) as u32) << j;
+                    }
+                    while mask != 0 {
+                        push(c * 8 + mask.trailing_zeros() as usize);
+                        mask &= mask - 1;
+                    }
+                }
+            }
+            let rest = m2.len() - chunks.remainder().len();
+            for (j, &m) in chunks.remainder().iter().enumerate() {
+                if m > floor2 {
+                    push(rest + j);
                 }
             }
             if let Some(h) = s.hist.as_deref_mut() {
-                for ((&a, &b), &c) in gx.iter().zip(gy).zip(gz) {
-                    h.add_squared(a * a + b * b + c * c);
+                for &m in m2.iter() {
+                    h.add_squared(m);
                 }
             }
         }

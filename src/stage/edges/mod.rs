@@ -753,7 +753,10 @@ fn run(
         if surveying && in_core(z - 2) {
             let planes = ring.planes(z - 2);
             // The maxima of plane z − 1 (found just above) wait for the next plane.
-            for mx in scratch.maxima[done..].iter().take_while(|mx| mx.v[2] == z - 2) {
+            for mx in scratch.maxima[done..]
+                .iter()
+                .take_while(|mx| mx.v[2] == z - 2)
+            {
                 let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
                 out.points.push(p);
                 done += 1;

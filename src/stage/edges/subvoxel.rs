@@ -56,18 +56,19 @@ pub fn interpolate_gradient(g: &Around, delta: [f64; 3]) -> [f64; 3] {
     let p0 = g.offset(b);
     let p1 = g.offset([b[0], b[1], b[2] + 1]);
     let sy = g.sy;
-    let corners = [
-        p0,
-        p0 + 1,
-        p0 + sy,
-        p0 + sy + 1,
-        p1,
-        p1 + 1,
-        p1 + sy,
-        p1 + sy + 1,
-    ];
+    // The corners `c[dx + 2·dy + 4·dz]`, one bounds check per plane and component.
     let comp = |arr: &[f32]| -> f64 {
-        let c: [f64; 8] = std::array::from_fn(|k| arr[corners[k]] as f64);
+        let (r0, r1) = (&arr[p0..p0 + sy + 2], &arr[p1..p1 + sy + 2]);
+        let c = [
+            r0[0] as f64,
+            r0[1] as f64,
+            r0[sy] as f64,
+            r0[sy + 1] as f64,
+            r1[0] as f64,
+            r1[1] as f64,
+            r1[sy] as f64,
+            r1[sy + 1] as f64,
+        ];
         trilinear(&c, f)
     };
     [comp(g.gx), comp(g.gy), comp(g.gz)]
