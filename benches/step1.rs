@@ -45,6 +45,7 @@ struct Args {
     repeat: usize,
     /// Step 1 only, no baselines (for profiling).
     step1_only: bool,
+    variant: Variant,
 }
 
 fn parse_args() -> Result<Args> {
@@ -54,6 +55,10 @@ fn parse_args() -> Result<Args> {
     let mut brick = ctmesh::config::DEFAULT_BRICK;
     let mut repeat = 3;
     let mut step1_only = false;
+    let mut variant = Variant {
+        proposed: false,
+        survey_every: 1,
+    };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
         let mut value = |flag: &str| it.next().ok_or_else(|| anyhow!("{flag}: expected a value"));
@@ -82,6 +87,15 @@ fn parse_args() -> Result<Args> {
                 repeat = repeat.max(1);
             }
             "--step1-only" => step1_only = true,
+            "--proposed" => variant.proposed = true,
+            "--survey-every" => {
+                variant.survey_every = value("--survey-every")?
+                    .parse()
+                    .map_err(|_| anyhow!("--survey-every: expected a positive integer"))?;
+                if variant.survey_every == 0 {
+                    bail!("--survey-every: expected at least 1");
+                }
+            }
             s if s.starts_with('-') => bail!("unknown option {s}"),
             s => volume = Some(PathBuf::from(s)),
         }
@@ -99,6 +113,7 @@ fn parse_args() -> Result<Args> {
         brick,
         repeat,
         step1_only,
+        variant,
     })
 }
 
@@ -292,6 +307,8 @@ struct Step1 {
     survey: f64,
     detect: f64,
     hysteresis: f64,
+    /// The hysteresis's local components, resolve, keep, sort, per-brick lists.
+    hysteresis_parts: [f64; 5],
     sigma: Option<f64>,
     t_high: f64,
     t_low: f64,
@@ -304,9 +321,26 @@ struct Step1 {
 
 /// Step 1 as `edges_and_labels` runs it (phase 1a survey, global thresholds, phase 1b
 /// detect with pruning, global hysteresis), with the same calls in the same order.
-fn step1(volume: &dyn Volume, values: &[f64], brick: [u64; 3], driver: &Driver) -> Result<Step1> {
+/// `proposed`: the hysteresis's local step on the workers beside `detect`, the kept points
+/// gathered into a vector of the right size and merged by a stable sort (which finds the
+/// bricks' sorted runs) — changes to `edges_and_labels` that leave every result as it is.
+/// `survey_every`: [`EdgeParams::survey_every`] (1: every plane, as `edges_and_labels`).
+#[derive(Clone, Copy)]
+struct Variant {
+    proposed: bool,
+    survey_every: u64,
+}
+
+fn step1(
+    volume: &dyn Volume,
+    values: &[f64],
+    brick: [u64; 3],
+    driver: &Driver,
+    variant: Variant,
+) -> Result<Step1> {
     let info = volume.info().clone();
     let mut params = EdgeParams::new(info.dims, info.spacing);
+    params.survey_every = variant.survey_every;
     let (_, blur_floor) = edges::estimation_floors(values, info.spacing)?;
     params.blur_floor = blur_floor as f32;
 
@@ -354,23 +388,29 @@ fn step1(volume: &dyn Volume, values: &[f64], brick: [u64; 3], driver: &Driver) 
     params.blur_every = 0;
     params.prune = Some(Prune { t_low, t_high });
     let mut bricks: Vec<BrickEdges> = Vec::with_capacity(grid.len() as usize);
+    let mut labelled = Vec::with_capacity(grid.len() as usize);
     driver.map_bricks(
         "edges",
         volume,
         &grid,
         |b: &BrickData, scratch: &mut EdgeScratch| {
-            edges::detect(
+            let e = edges::detect(
                 &b.values,
                 &b.brick.sample,
                 &b.brick.core,
                 &params,
                 t_low as f32,
                 scratch,
-            )
+            )?;
+            let local = variant
+                .proposed
+                .then(|| hysteresis::local_components(&e, t_low, t_high));
+            Ok::<_, ExtractError>((e, local))
         },
-        |_, e| {
+        |_, (e, local)| {
             add(&mut detect_stats, &e.stats);
             bricks.push(e);
+            labelled.extend(local);
             Ok(())
         },
     )?;
@@ -378,40 +418,63 @@ fn step1(volume: &dyn Volume, values: &[f64], brick: [u64; 3], driver: &Driver) 
     let detect = t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
-    let (locals, seams): (Vec<_>, Vec<_>) = bricks
-        .iter()
-        .map(|b| hysteresis::local_components(b, t_low, t_high))
-        .unzip();
-    let t_loc = t0.elapsed().as_secs_f64();
+    let (locals, seams): (Vec<_>, Vec<_>) = if variant.proposed {
+        labelled.into_iter().unzip()
+    } else {
+        bricks
+            .iter()
+            .map(|b| hysteresis::local_components(b, t_low, t_high))
+            .unzip()
+    };
+    let t_local = t0.elapsed().as_secs_f64();
     let resolved = hysteresis::resolve(&grid, &seams)?;
     drop(seams);
-    let t_res = t0.elapsed().as_secs_f64();
-    let mut points: Vec<EdgePoint> = bricks
-        .iter()
-        .zip(&locals)
-        .zip(&resolved)
-        .flat_map(|((b, l), r)| hysteresis::keep(b, l, r))
-        .collect();
+    let t_resolve = t0.elapsed().as_secs_f64();
+    let mut points: Vec<EdgePoint> = if variant.proposed {
+        let kept: Vec<Vec<bool>> = locals
+            .iter()
+            .zip(&resolved)
+            .map(|(l, r)| l.kept_points(r))
+            .collect();
+        let n = kept.iter().flatten().filter(|&&k| k).count();
+        let mut points = Vec::with_capacity(n);
+        for (b, k) in bricks.iter().zip(&kept) {
+            points.extend(b.points.iter().zip(k).filter(|(_, k)| **k).map(|(p, _)| *p));
+        }
+        points
+    } else {
+        bricks
+            .iter()
+            .zip(&locals)
+            .zip(&resolved)
+            .flat_map(|((b, l), r)| hysteresis::keep(b, l, r))
+            .collect()
+    };
     drop((bricks, locals, resolved));
     let t_keep = t0.elapsed().as_secs_f64();
-    points.sort_unstable_by_key(|e| e.index);
+    if variant.proposed {
+        points.sort_by_key(|e| e.index);
+    } else {
+        points.sort_unstable_by_key(|e| e.index);
+    }
     let t_sort = t0.elapsed().as_secs_f64();
     let mut by_brick: Vec<Vec<u32>> = vec![Vec::new(); grid.len() as usize];
     for (k, e) in points.iter().enumerate() {
         by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
     }
     let hysteresis = t0.elapsed().as_secs_f64();
-    eprintln!(
-        "hyst: local {t_loc:.3} resolve {:.3} keep {:.3} sort {:.3} by_brick {:.3}",
-        t_res - t_loc,
-        t_keep - t_res,
+    let hysteresis_parts = [
+        t_local,
+        t_resolve - t_local,
+        t_keep - t_resolve,
         t_sort - t_keep,
-        hysteresis - t_sort
-    );
+        hysteresis - t_sort,
+    ];
     Ok(Step1 {
         survey,
         detect,
         hysteresis,
+        hysteresis_parts,
         sigma,
         t_high,
         t_low,
@@ -464,7 +527,7 @@ fn main() -> Result<()> {
     let mvs = |s: f64| voxels as f64 / s / 1e6;
     println!(
         "step1 bench: {} ({:?} {}, {:.1} MVoxel), {} threads on {} cores, brick {:?}, halo {}, \
-         {} bricks, best of {}",
+         {} bricks, best of {}{}{}",
         args.volume.display(),
         info.dims,
         info.dtype,
@@ -474,7 +537,17 @@ fn main() -> Result<()> {
         args.brick,
         halo[0],
         grid.len(),
-        args.repeat
+        args.repeat,
+        if args.variant.proposed {
+            ", proposed driver changes"
+        } else {
+            ""
+        },
+        if args.variant.survey_every > 1 {
+            format!(", survey of one slab in {}", args.variant.survey_every)
+        } else {
+            String::new()
+        }
     );
     if !reset_peak_rss() {
         println!("(VmHWM cannot be reset here: peak RSS is the process's so far)");
@@ -482,25 +555,36 @@ fn main() -> Result<()> {
     // A first read brings the mapped file into the page cache for every pass alike.
     read_only(&vol, &grid, &driver)?;
 
-    // The reader alone, on this thread: what one reader thread can feed the workers.
-    let mut reader_cpu = f64::INFINITY;
+    // The reader alone, on this thread: what one reader thread can feed the workers; with
+    // the buffer cleared first, as `Driver::map_bricks` does, and without.
+    let mut reader_cpu = [f64::INFINITY; 2];
     let mut buf = Vec::new();
     for _ in 0..args.repeat {
-        let c0 = cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID);
-        for b in grid.bricks() {
-            buf.resize(b.sample.len() as usize, 0.0);
-            vol.read_box(&b.sample, &mut buf);
+        for (clear, best) in reader_cpu.iter_mut().enumerate() {
+            let c0 = cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID);
+            for b in grid.bricks() {
+                if clear == 0 {
+                    buf.clear();
+                }
+                buf.resize(b.sample.len() as usize, 0.0);
+                vol.read_box(&b.sample, &mut buf);
+            }
+            *best = best.min(cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID) - c0);
         }
-        reader_cpu = reader_cpu.min(cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID) - c0);
     }
+    let samples = grid.bricks().map(|b| b.sample.len()).sum::<u64>() as f64;
     println!(
-        "read_box alone      CPU {reader_cpu:7.3} s  {:7.1} MVoxel/s of cores ({:.1} MVoxel/s of samples)",
-        mvs(reader_cpu),
-        grid.bricks().map(|b| b.sample.len()).sum::<u64>() as f64 / reader_cpu / 1e6
+        "read_box alone      CPU {:7.3} s  {:7.1} MVoxel/s of cores ({:.1} MVoxel/s of samples); \
+         {:.3} s of it clearing the buffer first",
+        reader_cpu[0],
+        mvs(reader_cpu[0]),
+        samples / reader_cpu[0] / 1e6,
+        reader_cpu[0] - reader_cpu[1]
     );
     drop(buf);
     let (mut read, mut grad, mut s1) = (None, None, None);
     let mut parts = [f64::INFINITY; 3];
+    let mut hparts = [f64::INFINITY; 5];
     let mut last = None;
     let mut check = 0.0;
     for _ in 0..args.repeat {
@@ -511,9 +595,12 @@ fn main() -> Result<()> {
             check = c;
             grad = Some(m.best(grad));
         }
-        let (m, r) = measure(|| step1(&vol, &values, args.brick, &driver))?;
+        let (m, r) = measure(|| step1(&vol, &values, args.brick, &driver, args.variant))?;
         s1 = Some(m.best(s1));
         for (p, t) in parts.iter_mut().zip([r.survey, r.detect, r.hysteresis]) {
+            *p = p.min(t);
+        }
+        for (p, t) in hparts.iter_mut().zip(r.hysteresis_parts) {
             *p = p.min(t);
         }
         last = Some(r);
@@ -539,12 +626,17 @@ fn main() -> Result<()> {
     line("step 1", &s1);
     println!(
         "step 1 parts (best): survey {:.3} s ({:.1} MVoxel/s), detect {:.3} s ({:.1} MVoxel/s), \
-         hysteresis {:.3} s",
+         hysteresis {:.3} s (local {:.3}, resolve {:.3}, keep {:.3}, sort {:.3}, per brick {:.3})",
         parts[0],
         mvs(parts[0]),
         parts[1],
         mvs(parts[1]),
-        parts[2]
+        parts[2],
+        hparts[0],
+        hparts[1],
+        hparts[2],
+        hparts[3],
+        hparts[4]
     );
     if let (Some(read), Some(grad)) = (read, grad) {
         println!(
@@ -563,14 +655,14 @@ fn main() -> Result<()> {
         a.candidates, a.maxima, r.blur_samples, b.candidates, b.maxima, b.pruned, b.fallbacks
     );
     println!(
-        "result: σ {} voxels, T_high {:.4}, T_low {:.4}, {} candidates, {} kept, digest {:016x} \
-         (gradient sum {check:.6e})",
+        "result: σ {} voxels, T_high {:.4}, T_low {:.4}, {} candidates, {} kept, digest {:016x}{}",
         r.sigma.map_or("-".to_string(), |s| format!("{s:.4}")),
         r.t_high,
         r.t_low,
         r.candidates,
         r.points.len(),
-        digest(&r.points)
+        digest(&r.points),
+        grad.map_or(String::new(), |_| format!(" (gradient sum {check:.6e})"))
     );
     Ok(())
 }

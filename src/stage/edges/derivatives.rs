@@ -226,10 +226,11 @@ impl GradientRing {
             let mut chunks = m2.chunks_exact(8);
             for (c, chunk) in (&mut chunks).enumerate() {
                 if chunk.iter().fold(false, |any, &m| any | (m > floor2)) {
-                    let mut mask = 0u32;
-                    for j in 0..8 {
-                        mask |= ((chunk[j] > floor2) as u32) << j;
-                    }
+                    let mask = chunk
+                        .iter()
+                        .enumerate()
+                        .fold(0u32, |mask, (j, &m)| mask | ((m > floor2) as u32) << j);
+                    let mut mask = mask;
                     while mask != 0 {
                         push(c * 8 + mask.trailing_zeros() as usize);
                         mask &= mask - 1;
