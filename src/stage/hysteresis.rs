@@ -80,9 +80,14 @@ impl UnionFind {
     }
 
     fn union(&mut self, a: u32, b: u32) {
-        let (mut a, mut b) = (self.find(a), self.find(b));
+        let (a, b) = (self.find(a), self.find(b));
+        self.link(a, b);
+    }
+
+    /// Joins the trees of roots `a` and `b`; returns the root of the joined tree.
+    fn link(&mut self, mut a: u32, mut b: u32) -> u32 {
         if a == b {
-            return;
+            return a;
         }
         if self.size[a as usize] < self.size[b as usize]
             || (self.size[a as usize] == self.size[b as usize] && b < a)
@@ -91,25 +96,9 @@ impl UnionFind {
         }
         self.parent[b as usize] = a;
         self.size[a as usize] += self.size[b as usize];
+        a
     }
 }
-
-/// The 13 neighbours that precede a voxel in x-fastest order.
-const PRECEDING: [[i64; 3]; 13] = [
-    [-1, -1, -1],
-    [0, -1, -1],
-    [1, -1, -1],
-    [-1, 0, -1],
-    [0, 0, -1],
-    [1, 0, -1],
-    [-1, 1, -1],
-    [0, 1, -1],
-    [1, 1, -1],
-    [-1, -1, 0],
-    [0, -1, 0],
-    [1, -1, 0],
-    [-1, 0, 0],
-];
 
 /// Whether `v` lies in the outermost layer of `core` on a face shared with another brick.
 fn on_seam(v: [i64; 3], core: &Extent, dims: [u64; 3]) -> bool {
@@ -134,7 +123,7 @@ pub fn local_components(edges: &BrickEdges, t_low: f64, t_high: f64) -> (LocalCo
 }
 
 /// [`local_components`] of `n` points given as `point(i) = (global index, |g|)`, sorted by
-/// index, all inside `core` (also used by `detect` to prune before the sub-voxel work).
+/// index, all inside `core`.
 pub fn label_points(
     core: &Extent,
     dims: [u64; 3],
@@ -143,74 +132,82 @@ pub fn label_points(
     t_low: f64,
     t_high: f64,
 ) -> (LocalComponents, Seam) {
-    let core = *core;
-    let shape = core.shape();
-    // Decoded once: a global index costs three 64-bit divisions.
+    // Decoded once: a global index costs two 64-bit divisions.
     let coords: Vec<[i64; 3]> = (0..n).map(|i| global_coord(dims, point(i).0)).collect();
-    let coord = |i: usize| coords[i];
-    // Where each core row (y, z) starts in the sorted points.
-    let rows = (shape[1] * shape[2]) as usize;
-    let row_of = |v: [i64; 3]| {
-        (v[1] - core.min[1]) as usize + shape[1] as usize * (v[2] - core.min[2]) as usize
-    };
-    let mut row_begin = vec![0u32; rows + 1];
-    for i in 0..n {
-        row_begin[row_of(coord(i)) + 1] += 1;
-    }
-    for r in 0..rows {
-        row_begin[r + 1] += row_begin[r];
-    }
-    let find_point = |q: [i64; 3]| -> Option<usize> {
-        if !core.contains(q) {
-            return None;
-        }
-        let r = row_of(q);
-        let (b, e) = (row_begin[r] as usize, row_begin[r + 1] as usize);
-        let key = global_index(dims, q);
-        // Rows hold few points: a binary search over the row's index range.
-        let (mut lo, mut hi) = (b, e);
-        while lo < hi {
-            let mid = (lo + hi) / 2;
-            match point(mid).0.cmp(&key) {
-                std::cmp::Ordering::Less => lo = mid + 1,
-                std::cmp::Ordering::Greater => hi = mid,
-                std::cmp::Ordering::Equal => return Some(mid),
-            }
-        }
-        None
-    };
-    label_with(&core, dims, n, &point, coord, find_point, t_low, t_high)
+    label_with(core, dims, n, &point, |i| coords[i], t_low, t_high)
 }
 
-/// [`label_points`] with the caller's coordinates (`coord(i)`, global voxel) and neighbour
-/// lookup (`find(q)`: the point at voxel `q`, `None` if none or `q` is outside `core`) —
-/// `detect` looks up a dense map over its gradient arrays.
-#[allow(clippy::too_many_arguments)]
+/// [`label_points`] with the caller's coordinates (`coord(i)`, global voxel, consistent with
+/// the indices) — `detect` knows them already.
+///
+/// The points are sorted, so they come plane (`z`) by plane, each plane in x-fastest order:
+/// a point's 13 preceding neighbours lie in its own plane (`(x − 1, y)`, `(x − 1 ..= x + 1,
+/// y − 1)`) and in the plane below. The candidates of those two planes are kept in two
+/// dense slot planes over the core (grown by one voxel in x and y, so that no neighbour
+/// needs a bounds test), which a few hundred kilobytes hold for any core of 128².
 pub fn label_with(
     core: &Extent,
     dims: [u64; 3],
     n: usize,
     point: impl Fn(usize) -> (u64, f32),
     coord: impl Fn(usize) -> [i64; 3],
-    find_point: impl Fn([i64; 3]) -> Option<usize>,
     t_low: f64,
     t_high: f64,
 ) -> (LocalComponents, Seam) {
     let core = *core;
+    let shape = core.shape().map(|s| s as usize);
+    let w = shape[0] + 2;
+    let plane = w * (shape[1] + 2);
+    let pos =
+        |v: [i64; 3]| (v[0] - core.min[0] + 1) as usize + w * (v[1] - core.min[1] + 1) as usize;
     let candidate = |i: usize| point(i).1 as f64 > t_low;
     let mut uf = UnionFind::new(n);
-    for i in 0..n {
-        if !candidate(i) {
-            continue;
+    let mut slots = vec![NONE; 2 * plane];
+    // Per slot plane: the z it holds and the range of points of that plane.
+    let mut held = [(i64::MIN, 0usize, 0usize); 2];
+    let same = [1, w + 1, w, w - 1];
+    let mut b = 0;
+    while b < n {
+        let z = coord(b)[2];
+        let mut e = b + 1;
+        while e < n && coord(e)[2] == z {
+            e += 1;
         }
-        let v = coord(i);
-        for d in PRECEDING {
-            if let Some(j) = find_point([v[0] + d[0], v[1] + d[1], v[2] + d[2]])
-                && candidate(j)
-            {
-                uf.union(i as u32, j as u32);
+        let sp = (z & 1) as usize;
+        let (lo, hi) = slots.split_at_mut(plane);
+        let (cur, below) = if sp == 0 { (lo, &*hi) } else { (hi, &*lo) };
+        // This slot plane held plane z − 2 or older: empty it.
+        for j in held[sp].1..held[sp].2 {
+            cur[pos(coord(j))] = NONE;
+        }
+        held[sp] = (z, b, e);
+        let adjacent = held[1 - sp].0 == z - 1;
+        for i in b..e {
+            if !candidate(i) {
+                continue;
+            }
+            let p = pos(coord(i));
+            cur[p] = i as u32;
+            // The root of i's tree so far (i is new: its own).
+            let mut root = i as u32;
+            let mut join = |j: u32| {
+                if j != NONE {
+                    let r = uf.find(j);
+                    root = uf.link(root, r);
+                }
+            };
+            for d in same {
+                join(cur[p - d]);
+            }
+            if adjacent {
+                for r in [p - w, p, p + w] {
+                    join(below[r - 1]);
+                    join(below[r]);
+                    join(below[r + 1]);
+                }
             }
         }
+        b = e;
     }
 
     // Components and seam slots, numbered in order of first appearance.
@@ -415,12 +412,31 @@ mod tests {
     }
 
     #[test]
-    fn the_preceding_neighbours_are_the_13_before_a_voxel() {
-        let all: Vec<[i64; 3]> = (-1..=1)
-            .flat_map(|z| (-1..=1).flat_map(move |y| (-1..=1).map(move |x| [x, y, z])))
-            .take(13)
-            .collect();
-        assert_eq!(all, PRECEDING.to_vec());
+    fn every_one_of_the_26_neighbours_joins_and_nothing_two_voxels_away_does() {
+        let dims = [7, 7, 7];
+        let core = Extent::from_dims(dims);
+        let c = [3i64, 3, 3];
+        for dz in -2..=2i64 {
+            for dy in -2..=2i64 {
+                for dx in -2..=2i64 {
+                    if (dx, dy, dz) == (0, 0, 0) {
+                        continue;
+                    }
+                    let q = [c[0] + dx, c[1] + dy, c[2] + dz];
+                    let mut pts = [point(dims, c, 5.0), point(dims, q, 5.0)];
+                    pts.sort_by_key(|p| p.index);
+                    let (local, _) =
+                        label_points(&core, dims, 2, |i| (pts[i].index, pts[i].g), 1.0, 10.0);
+                    let adjacent = dx.abs() <= 1 && dy.abs() <= 1 && dz.abs() <= 1;
+                    assert_eq!(
+                        local.component[0] == local.component[1],
+                        adjacent,
+                        "offset {:?}",
+                        [dx, dy, dz]
+                    );
+                }
+            }
+        }
     }
 
     /// Kept flags by a plain global union-find over all candidates.

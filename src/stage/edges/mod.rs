@@ -45,7 +45,9 @@ pub mod smooth;
 pub mod subvoxel;
 
 use crate::grid::{Extent, global_index};
-use derivatives::{Field, GradientField, Steps, gradient_pass, gradient4_at, phi_at};
+use derivatives::{
+    Around, Candidate, Field, GradientRing, RING, Scan, Steps, gradient4_at, phi_at,
+};
 pub use sigma::{
     BlurEstimate, BlurSample, DataThresholds, GradientHistogram, Thresholds, data_thresholds,
     estimate_blur, estimate_sigma, estimation_floors, field_sigma, noise_low, thresholds,
@@ -138,7 +140,15 @@ pub struct EdgeParams {
     /// When the hysteresis thresholds are known: drop, before the sub-voxel work, the local
     /// components the hysteresis would drop anyway (see [`Prune`]).
     pub prune: Option<Prune>,
+    /// [`survey`] looks at one slab of [`SURVEY_SLAB`] planes in `survey_every` only: the
+    /// planes `z` (global) with `(z / SURVEY_SLAB) % survey_every == 0`, the same whatever the
+    /// brick; 1 (or 0): every plane. Its histogram and blur samples are then those of that
+    /// share of the volume, for a share of the cost.
+    pub survey_every: u64,
 }
+
+/// The planes of a survey slab (see [`EdgeParams::survey_every`]).
+pub const SURVEY_SLAB: i64 = 16;
 
 /// Hysteresis thresholds for pruning inside [`detect`]: the maxima are joined into local
 /// components (26-connected, `|g| > t_low`) as [`super::hysteresis::local_components`] does,
@@ -168,6 +178,7 @@ impl EdgeParams {
             blur_floor: 0.0,
             blur_every: BLUR_EVERY,
             prune: None,
+            survey_every: 1,
         }
     }
 
@@ -309,11 +320,11 @@ pub struct EdgeScratch {
     smoothed: Vec<f32>,
     tmp_a: Vec<f32>,
     tmp_b: Vec<f32>,
-    gradient: GradientField,
-    candidates: Vec<usize>,
+    ring: GradientRing,
+    /// The candidates of the plane just computed, and of the plane before it.
+    next: Vec<Candidate>,
+    candidates: Vec<Candidate>,
     maxima: Vec<Maximum>,
-    /// Per gradient-array entry: the maximum there, or NONE (all NONE between calls).
-    slots: Vec<u32>,
     /// `φ` per grid point of the brick, NaN until computed.
     phi: Vec<f32>,
 }
@@ -321,8 +332,8 @@ pub struct EdgeScratch {
 /// An edge-voxel found by the non-maximum suppression.
 #[derive(Clone, Copy)]
 struct Maximum {
-    /// Offset in the gradient arrays.
-    o: usize,
+    /// Offset within a plane of the gradient ring.
+    q: u32,
     /// Voxel (global coordinates) and its global index.
     v: [i64; 3],
     index: u64,
@@ -392,7 +403,8 @@ pub struct Survey {
     /// Blur samples of the edge-voxels with `|g| > params.blur_floor` chosen by
     /// `params.blur_every` (the same points, with the same values, as [`detect`] gives).
     pub blur: Vec<BlurSample>,
-    /// `|g|` of every core voxel, for the noise floor of `T_low` ([`sigma::noise_low`]).
+    /// `|g|` of every core voxel (of the surveyed planes, [`EdgeParams::survey_every`]), for
+    /// the noise floor of `T_low` ([`sigma::noise_low`]).
     pub histogram: sigma::GradientHistogram,
     pub stats: EdgeStats,
 }
@@ -422,6 +434,188 @@ pub fn survey(
         histogram,
         stats: e.stats,
     })
+}
+
+/// What every voxel's sub-steps share.
+struct Ctx<'a> {
+    params: &'a EdgeParams,
+    field: Field<'a>,
+    steps: Steps,
+    d: f64,
+    inv_spacing: [f64; 3],
+    needs_phi: bool,
+}
+
+impl Ctx<'_> {
+    /// The gradient line through a voxel of gradient `g`: `|g|`, e, t, dir (voxels per unit
+    /// s), t·dir.
+    #[inline]
+    #[allow(clippy::type_complexity)]
+    fn line(&self, g: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
+        let m = norm(g);
+        let inv = 1.0 / m;
+        let e = g.map(|c| c * inv);
+        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
+        let t = self.d / emax;
+        let dir: [f64; 3] = std::array::from_fn(|i| e[i] * self.inv_spacing[i]);
+        (m, e, t, dir, dir.map(|c| c * t))
+    }
+
+    /// The non-maximum suppression at a voxel: `(|g(v)|, |g(u−)|, |g(u+)|)` if it is an
+    /// edge-voxel.
+    #[inline]
+    fn maximum(&self, g: &Around) -> Option<(f64, f64, f64)> {
+        let (m, _, _, _, delta) = self.line(g.at([0, 0, 0]));
+        let c = norm(interpolate_gradient(g, delta));
+        if m <= c {
+            return None;
+        }
+        let a = norm(interpolate_gradient(g, delta.map(|c| -c)));
+        (m > a).then_some((m, a, c))
+    }
+
+    #[inline]
+    fn sampled(&self, index: u64) -> bool {
+        let n = self.params.blur_every;
+        if n == 0 {
+            return false;
+        }
+        let h = mix(index);
+        // The same test as `is_multiple_of`, without a division in the common case.
+        if n.is_power_of_two() {
+            h & (n - 1) == 0
+        } else {
+            h.is_multiple_of(n)
+        }
+    }
+
+    /// Steps 4a–4c at an edge-voxel: sub-voxel point, normal, blur estimate.
+    fn point(
+        &self,
+        g: &Around,
+        mx: &Maximum,
+        phi: &mut PhiCache,
+        stats: &mut EdgeStats,
+    ) -> EdgePoint {
+        let Maximum {
+            v, index, m, a, c, ..
+        } = *mx;
+        let (field, steps, params) = (&self.field, &self.steps, self.params);
+        let spacing = params.spacing;
+        let (_, e, t, dir, delta) = self.line(g.at([0, 0, 0]));
+        let fo = field.offset(v);
+        let po = if self.needs_phi {
+            phi.extent.offset_of(v)
+        } else {
+            0
+        };
+
+        // 4a. The sub-voxel point, as a parameter s along the gradient line.
+        let s_par = parabola_offset(a, m, c, t);
+        let (ac, cc) = (
+            norm(interpolate_gradient_cubic(g, delta.map(|c| -c))),
+            norm(interpolate_gradient_cubic(g, delta)),
+        );
+        let s_gauss = gaussian_offset(ac, m, cc, t);
+        let found = match params.subvoxel {
+            Subvoxel::Parabola => Some(s_par),
+            Subvoxel::Gaussian => s_gauss,
+            Subvoxel::ZeroCrossing => {
+                let mut block = [0.0f64; 27];
+                for (k, b) in block.iter_mut().enumerate() {
+                    let dd = [
+                        (k % 3) as isize - 1,
+                        ((k / 3) % 3) as isize - 1,
+                        (k / 9) as isize - 1,
+                    ];
+                    *b = phi.get(
+                        offset_by(po, dd, phi.sy, phi.sz),
+                        field,
+                        offset_by(fo, dd, field.sy, field.sz),
+                        steps,
+                    );
+                }
+                zero_crossing(&block, dir, t, s_par)
+            }
+        };
+        let s = found.unwrap_or_else(|| {
+            stats.fallbacks += 1;
+            s_par
+        });
+        let pd = dir.map(|c| c * s);
+
+        // 4b. The normal at p.
+        let (base, frac) = cells(pd);
+        let mut corners = [[0.0f64; 3]; 8];
+        for (k, corner) in corners.iter_mut().enumerate() {
+            let dd = [
+                base[0] + (k & 1) as isize,
+                base[1] + ((k >> 1) & 1) as isize,
+                base[2] + ((k >> 2) & 1) as isize,
+            ];
+            let fc = offset_by(fo, dd, field.sy, field.sz);
+            *corner = match params.normals {
+                Normals::Gradient => gradient4_at(field, fc, steps),
+                Normals::Paper => {
+                    let pc = offset_by(po, dd, phi.sy, phi.sz);
+                    let fst = [1, field.sy, field.sz];
+                    let pst = [1, phi.sy, phi.sz];
+                    std::array::from_fn(|i| {
+                        let up = phi.get(pc + pst[i], field, fc + fst[i], steps);
+                        let down = phi.get(pc - pst[i], field, fc - fst[i], steps);
+                        (up - down) * steps.half[i]
+                    })
+                }
+            };
+        }
+        let nv: [f64; 3] = std::array::from_fn(|i| {
+            let c: [f64; 8] = std::array::from_fn(|k| corners[k][i]);
+            subvoxel::trilinear(&c, frac)
+        });
+        let nl = norm(nv);
+        let nv = if nl > 0.0 && nl.is_finite() {
+            nv.map(|x| x / nl)
+        } else {
+            e
+        };
+
+        let p: [f64; 3] = std::array::from_fn(|i| v[i] as f64 + pd[i]);
+
+        // 4c. The blur estimate, for a sample of the points that could be strong: grid values
+        // of |g| on the axis k closest to the normal, at v ± 2e_k while the profile's tails
+        // there stand well above noise, else at v ± e_k (sigma.rs).
+        let mut sigma = f32::NAN;
+        if m > params.blur_floor as f64 && self.sampled(index) {
+            let k = (0..3)
+                .max_by(|&x, &y| nv[x].abs().total_cmp(&nv[y].abs()).then(y.cmp(&x)))
+                .unwrap_or(0);
+            let unit =
+                |j: isize| -> [isize; 3] { std::array::from_fn(|i| if i == k { j } else { 0 }) };
+            let (a2, c2) = (g.norm(unit(-2)), g.norm(unit(2)));
+            let (j, aj, cj) = if a2.min(c2) > sigma::WIDE_TAIL * m {
+                (2.0, a2, c2)
+            } else {
+                (1.0, g.norm(unit(-1)), g.norm(unit(1)))
+            };
+            let ne = nv[0] * e[0] + nv[1] * e[1] + nv[2] * e[2];
+            let profile = sigma::Profile {
+                curvature: (m * m / (aj * cj)).ln(),
+                offset: -s_gauss.unwrap_or(s) * ne,
+                step: j * spacing[k] * nv[k],
+            };
+            if let Some(sgm) = sigma::invert_profile(&profile, nv, spacing) {
+                sigma = (sgm / self.d) as f32;
+            }
+        }
+
+        EdgePoint {
+            index,
+            p,
+            n: nv.map(|x| x as f32),
+            g: m as f32,
+            sigma,
+        }
+    }
 }
 
 fn run(
@@ -485,23 +679,6 @@ fn run(
         None => Field::new(samples, *sample),
     };
 
-    // 2. The flat pass, on the core grown by the reach of Catmull-Rom and the blur profile.
-    let steps = Steps::new(params.spacing);
-    let grad_extent = core.pad_by([CUBIC_RADIUS.max(PROFILE_RADIUS); 3]);
-    let floor = floor.max(0.0);
-    gradient_pass(
-        &field,
-        &grad_extent,
-        core,
-        steps.half.map(|h| h as f32),
-        floor * floor,
-        &mut scratch.gradient,
-        &mut scratch.candidates,
-        survey.as_deref_mut(),
-    );
-    let gf = &scratch.gradient;
-    out.stats.candidates = scratch.candidates.len() as u64;
-
     let needs_phi = params.subvoxel == Subvoxel::ZeroCrossing || params.normals == Normals::Paper;
     let phi_extent = core.pad_by(
         [INTERPOLATION_RADIUS
@@ -522,240 +699,257 @@ fn run(
         sy: ps[1],
         sz: ps[2],
     };
-
-    let d = params.d();
-    let spacing = params.spacing;
-    let gshape = grad_extent.shape().map(|s| s as usize);
-    let coord = |o: usize| -> [i64; 3] {
-        let l = [
-            o % gshape[0],
-            (o / gshape[0]) % gshape[1],
-            o / (gshape[0] * gshape[1]),
-        ];
-        std::array::from_fn(|i| grad_extent.min[i] + l[i] as i64)
+    let ctx = Ctx {
+        params,
+        field,
+        steps: Steps::new(params.spacing),
+        d: params.d(),
+        inv_spacing: params.spacing.map(|s| 1.0 / s),
+        needs_phi,
     };
-    // The gradient line through the voxel at `o`: e, t, dir (voxels per unit s), t·dir.
-    let inv_spacing = spacing.map(|s| 1.0 / s);
-    let line = |o: usize| {
-        let g = gf.at(o);
-        let m = norm(g);
-        let inv = 1.0 / m;
-        let e = g.map(|c| c * inv);
-        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
-        let t = d / emax;
-        let dir: [f64; 3] = std::array::from_fn(|i| e[i] * inv_spacing[i]);
-        (m, e, t, dir, dir.map(|c| c * t))
-    };
+    let half = ctx.steps.half.map(|h| h as f32);
 
-    // 3. Non-maximum suppression.
+    // 2–3. The sweep: the gradient plane by plane on the core grown by the reach of
+    // Catmull-Rom and the blur profile, the candidates of each core plane, the non-maximum
+    // suppression of a plane once the plane above it is computed and, in the survey, the
+    // sub-voxel work of a plane once the two above it are.
+    let grad_extent = core.pad_by([CUBIC_RADIUS.max(PROFILE_RADIUS); 3]);
+    let floor = floor.max(0.0);
+    let floor2 = floor * floor;
+    let ring = &mut scratch.ring;
+    ring.reset(grad_extent);
     scratch.maxima.clear();
-    let sampled =
-        |index: u64| params.blur_every > 0 && mix(index).is_multiple_of(params.blur_every);
     let surveying = survey.is_some();
-    for &o in &scratch.candidates {
-        // The survey uses the sampled maxima only: no need to test the others.
-        let early = surveying.then(|| {
-            let v = coord(o);
-            (v, global_index(params.dims, v))
-        });
-        if early.is_some_and(|(_, index)| !sampled(index)) {
-            continue;
+    // The planes of the core to sweep: all of them, or the survey's slabs.
+    let every = if surveying {
+        params.survey_every.max(1) as i64
+    } else {
+        1
+    };
+    let mut segments = Vec::new();
+    if every == 1 {
+        segments.push((core.min[2], core.max[2]));
+    } else {
+        let mut slab = core.min[2].div_euclid(SURVEY_SLAB);
+        while slab * SURVEY_SLAB < core.max[2] {
+            if slab % every == 0 {
+                let (a, b) = (slab * SURVEY_SLAB, (slab + 1) * SURVEY_SLAB);
+                segments.push((a.max(core.min[2]), b.min(core.max[2])));
+            }
+            slab += 1;
         }
-        let (m, _, _, _, delta) = line(o);
-        let c = norm(interpolate_gradient(gf, o, delta));
-        if m <= c {
-            continue;
-        }
-        let a = norm(interpolate_gradient(gf, o, delta.map(|c| -c)));
-        if m > a {
-            let (v, index) = early.unwrap_or_else(|| {
-                let v = coord(o);
-                (v, global_index(params.dims, v))
-            });
-            scratch.maxima.push(Maximum {
-                o,
-                v,
-                index,
-                m,
-                a,
-                c,
-            });
+    }
+    for (z0, z1) in segments {
+        let part = Extent::new(
+            [core.min[0], core.min[1], z0],
+            [core.max[0], core.max[1], z1],
+        );
+        let in_part = |z: i64| z >= z0 && z < z1;
+        scratch.next.clear();
+        scratch.candidates.clear();
+        let mut done = scratch.maxima.len();
+        ring.seek(z0 - 2);
+        for z in z0 - 2..z1 + 2 {
+            // The survey's slabs lie SURVEY_SLAB planes apart or more: nothing is held twice.
+            debug_assert_eq!(ring.next_plane(), z);
+            ring.push_plane(
+                &ctx.field,
+                half,
+                Some(Scan {
+                    core: &part,
+                    floor2,
+                    candidates: &mut scratch.next,
+                    hist: survey.as_deref_mut(),
+                }),
+            );
+            out.stats.candidates += scratch.next.len() as u64;
+            let zn = z - 1;
+            if in_part(zn) {
+                let planes = ring.planes(zn);
+                for c in &scratch.candidates {
+                    let v = [c.x, c.y, zn];
+                    // The survey uses the sampled maxima only: no need to test the others.
+                    let early = surveying.then(|| global_index(params.dims, v));
+                    if early.is_some_and(|index| !ctx.sampled(index)) {
+                        continue;
+                    }
+                    if let Some((m, a, cc)) = ctx.maximum(&ring.around(&planes, c.q)) {
+                        scratch.maxima.push(Maximum {
+                            q: c.q,
+                            v,
+                            index: early.unwrap_or_else(|| global_index(params.dims, v)),
+                            m,
+                            a,
+                            c: cc,
+                        });
+                    }
+                }
+            }
+            std::mem::swap(&mut scratch.candidates, &mut scratch.next);
+            scratch.next.clear();
+            if surveying && in_part(z - 2) {
+                let planes = ring.planes(z - 2);
+                // The maxima of plane z − 1 (found just above) wait for the next plane.
+                for mx in scratch.maxima[done..]
+                    .iter()
+                    .take_while(|mx| mx.v[2] == z - 2)
+                {
+                    let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
+                    out.points.push(p);
+                    done += 1;
+                }
+            }
         }
     }
     out.stats.maxima = scratch.maxima.len() as u64;
+    if surveying {
+        return Ok(out);
+    }
 
     // 3b. Pruning: drop what the hysteresis would drop whatever the other bricks hold.
-    if let (Some(pr), None) = (params.prune, &survey) {
-        use crate::stage::hysteresis::{NONE, label_with};
+    if let Some(pr) = params.prune {
         let mx = &scratch.maxima;
-        let slots = &mut scratch.slots;
-        if slots.len() < gf.gx.len() {
-            slots.resize(gf.gx.len(), NONE);
-        }
-        for (i, m) in mx.iter().enumerate() {
-            slots[m.o] = i as u32;
-        }
-        let gst = [1i64, gf.sy as i64, gf.sz as i64];
-        let (local, _) = {
-            let slots = &*slots;
-            label_with(
-                core,
-                params.dims,
-                mx.len(),
-                |i| (mx[i].index, mx[i].m as f32),
-                |i| mx[i].v,
-                |q| {
-                    if !core.contains(q) {
-                        return None;
-                    }
-                    let o: i64 = (0..3).map(|a| (q[a] - grad_extent.min[a]) * gst[a]).sum();
-                    let s = slots[o as usize];
-                    (s != NONE).then_some(s as usize)
-                },
-                pr.t_low,
-                pr.t_high,
-            )
-        };
-        for m in mx {
-            slots[m.o] = NONE;
-        }
+        let (local, _) = crate::stage::hysteresis::label_with(
+            core,
+            params.dims,
+            mx.len(),
+            |i| (mx[i].index, mx[i].m as f32),
+            |i| mx[i].v,
+            pr.t_low,
+            pr.t_high,
+        );
         let keep: Vec<bool> = local
             .strong
             .iter()
             .zip(&local.seam_slot)
-            .map(|(&st, &slot)| st || slot != NONE)
+            .map(|(&st, &slot)| st || slot != crate::stage::hysteresis::NONE)
             .collect();
         let mut i = 0;
         scratch.maxima.retain(|_| {
             let c = local.component[i];
             i += 1;
-            c != NONE && keep[c as usize]
+            c != crate::stage::hysteresis::NONE && keep[c as usize]
         });
         out.stats.pruned = out.stats.maxima - scratch.maxima.len() as u64;
     }
 
+    // 4. The sub-voxel work at the remaining maxima, in order: the gradient planes around
+    // each computed again as the maxima move up through the brick.
     out.points.reserve(scratch.maxima.len());
+    let ring = &mut scratch.ring;
+    let mut planes_of = i64::MIN;
+    let mut planes = [0usize; RING];
     for mx in &scratch.maxima {
-        let Maximum {
-            o,
-            v,
-            index,
-            m,
-            a,
-            c,
-        } = *mx;
-        let (_, e, t, dir, delta) = line(o);
-        let fo = field.offset(v);
-        let po = if needs_phi {
-            phi.extent.offset_of(v)
-        } else {
-            0
-        };
-
-        // 4a. The sub-voxel point, as a parameter s along the gradient line.
-        let s_par = parabola_offset(a, m, c, t);
-        let (ac, cc) = (
-            norm(interpolate_gradient_cubic(gf, o, delta.map(|c| -c))),
-            norm(interpolate_gradient_cubic(gf, o, delta)),
-        );
-        let s_gauss = gaussian_offset(ac, m, cc, t);
-        let found = match params.subvoxel {
-            Subvoxel::Parabola => Some(s_par),
-            Subvoxel::Gaussian => s_gauss,
-            Subvoxel::ZeroCrossing => {
-                let mut block = [0.0f64; 27];
-                for (k, b) in block.iter_mut().enumerate() {
-                    let dd = [
-                        (k % 3) as isize - 1,
-                        ((k / 3) % 3) as isize - 1,
-                        (k / 9) as isize - 1,
-                    ];
-                    *b = phi.get(
-                        offset_by(po, dd, phi.sy, phi.sz),
-                        &field,
-                        offset_by(fo, dd, field.sy, field.sz),
-                        &steps,
-                    );
-                }
-                zero_crossing(&block, dir, t, s_par)
+        let z = mx.v[2];
+        if z != planes_of {
+            ring.seek(z - 2);
+            while ring.next_plane() < z + 3 {
+                ring.push_plane(&ctx.field, half, None);
             }
-        };
-        let s = found.unwrap_or_else(|| {
-            out.stats.fallbacks += 1;
-            s_par
-        });
-        let pd = dir.map(|c| c * s);
-
-        // 4b. The normal at p.
-        let (base, frac) = cells(pd);
-        let mut corners = [[0.0f64; 3]; 8];
-        for (k, corner) in corners.iter_mut().enumerate() {
-            let dd = [
-                base[0] + (k & 1) as isize,
-                base[1] + ((k >> 1) & 1) as isize,
-                base[2] + ((k >> 2) & 1) as isize,
-            ];
-            let fc = offset_by(fo, dd, field.sy, field.sz);
-            *corner = match params.normals {
-                Normals::Gradient => gradient4_at(&field, fc, &steps),
-                Normals::Paper => {
-                    let pc = offset_by(po, dd, phi.sy, phi.sz);
-                    let fst = [1, field.sy, field.sz];
-                    let pst = [1, phi.sy, phi.sz];
-                    std::array::from_fn(|i| {
-                        let up = phi.get(pc + pst[i], &field, fc + fst[i], &steps);
-                        let down = phi.get(pc - pst[i], &field, fc - fst[i], &steps);
-                        (up - down) * steps.half[i]
-                    })
-                }
-            };
+            planes = ring.planes(z);
+            planes_of = z;
         }
-        let nv: [f64; 3] = std::array::from_fn(|i| {
-            let c: [f64; 8] = std::array::from_fn(|k| corners[k][i]);
-            subvoxel::trilinear(&c, frac)
-        });
-        let nl = norm(nv);
-        let nv = if nl > 0.0 && nl.is_finite() {
-            nv.map(|x| x / nl)
-        } else {
-            e
-        };
-
-        let p: [f64; 3] = std::array::from_fn(|i| v[i] as f64 + pd[i]);
-
-        // 4c. The blur estimate, for a sample of the points that could be strong: grid values
-        // of |g| on the axis k closest to the normal, at v ± 2e_k while the profile's tails
-        // there stand well above noise, else at v ± e_k (sigma.rs).
-        let mut sigma = f32::NAN;
-        if m > params.blur_floor as f64 && sampled(index) {
-            let k = (0..3)
-                .max_by(|&x, &y| nv[x].abs().total_cmp(&nv[y].abs()).then(y.cmp(&x)))
-                .unwrap_or(0);
-            let sk = [1, gf.sy, gf.sz][k];
-            let (a2, c2) = (gf.norm(o - 2 * sk), gf.norm(o + 2 * sk));
-            let (j, aj, cj) = if a2.min(c2) > sigma::WIDE_TAIL * m {
-                (2.0, a2, c2)
-            } else {
-                (1.0, gf.norm(o - sk), gf.norm(o + sk))
-            };
-            let ne = nv[0] * e[0] + nv[1] * e[1] + nv[2] * e[2];
-            let profile = sigma::Profile {
-                curvature: (m * m / (aj * cj)).ln(),
-                offset: -s_gauss.unwrap_or(s) * ne,
-                step: j * spacing[k] * nv[k],
-            };
-            if let Some(sgm) = sigma::invert_profile(&profile, nv, spacing) {
-                sigma = (sgm / d) as f32;
-            }
-        }
-
-        out.points.push(EdgePoint {
-            index,
-            p,
-            n: nv.map(|x| x as f32),
-            g: m as f32,
-            sigma,
-        });
+        let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
+        out.points.push(p);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::BrickGrid;
+
+    /// A blurred ball (radius 9) in a 22×19×44 box with noise: edges in every slab.
+    fn scene() -> (Extent, Vec<f32>) {
+        let vol = Extent::from_dims([22, 19, 44]);
+        let vals = vol
+            .points()
+            .map(|p| {
+                let d = [
+                    p[0] as f64 - 10.3,
+                    p[1] as f64 - 9.1,
+                    (p[2] as f64 - 21.7) * 0.5,
+                ];
+                let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                let noise = (mix(global_index([22, 19, 44], p)) % 1000) as f64 - 500.0;
+                (1000.0 + 11000.0 * 0.5 * (1.0 - ((r - 9.0) / 1.2).tanh()) + noise) as f32
+            })
+            .collect();
+        (vol, vals)
+    }
+
+    fn samples_of(vol: &Extent, vals: &[f32], ext: &Extent) -> Vec<f32> {
+        let d = vol.shape().map(|s| s as i64);
+        ext.points()
+            .map(|p| {
+                let c: [i64; 3] = std::array::from_fn(|a| p[a].clamp(0, d[a] - 1));
+                vals[vol.offset_of(c)]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn survey_slabs_are_the_same_planes_for_every_brick_shape() {
+        let (vol, vals) = scene();
+        let dims = vol.shape();
+        let base = EdgeParams {
+            blur_floor: 1500.0,
+            blur_every: 2,
+            ..EdgeParams::new(dims, [1.0; 3])
+        };
+        // Slabs 0 and 2 of SURVEY_SLAB = 16 planes: z in [0, 16) and [32, 44).
+        let sliced = EdgeParams {
+            survey_every: 2,
+            ..base.clone()
+        };
+        let surveyed = |z: i64| (z / SURVEY_SLAB) % 2 == 0;
+        let run = |params: &EdgeParams, core: [u64; 3]| {
+            let grid = BrickGrid::new(dims, core, halo(params));
+            let mut scratch = EdgeScratch::default();
+            let mut hist = GradientHistogram::default();
+            let mut blur = Vec::new();
+            for b in grid.bricks() {
+                let s = samples_of(&vol, &vals, &b.sample);
+                let sv = survey(&s, &b.sample, &b.core, params, &mut scratch).unwrap();
+                hist.merge(&sv.histogram);
+                blur.extend(sv.blur.iter().map(|b| (b.g.to_bits(), b.sigma.to_bits())));
+            }
+            blur.sort();
+            (hist, blur)
+        };
+        // What the full survey sees on the surveyed planes, from detect's points.
+        let mut scratch = EdgeScratch::default();
+        let whole = vol.pad_by(halo(&base));
+        let all = detect(
+            &samples_of(&vol, &vals, &whole),
+            &whole,
+            &vol,
+            &base,
+            base.blur_floor,
+            &mut scratch,
+        )
+        .unwrap();
+        let mut want: Vec<_> = all
+            .points
+            .iter()
+            .filter(|p| surveyed(crate::grid::global_coord(dims, p.index)[2]))
+            .filter_map(|p| p.blur_sample())
+            .map(|b| (b.g.to_bits(), b.sigma.to_bits()))
+            .collect();
+        want.sort();
+        let planes = (0..dims[2] as i64).filter(|&z| surveyed(z)).count() as u64;
+        let (full_hist, full_blur) = run(&base, [22, 19, 44]);
+        assert!(want.len() > 20 && want.len() < full_blur.len());
+        for core in [[22, 19, 44], [8, 8, 8], [7, 19, 10], [22, 5, 17]] {
+            let (hist, blur) = run(&sliced, core);
+            assert_eq!(blur, want, "core {core:?}: blur samples");
+            assert_eq!(hist.total(), dims[0] * dims[1] * planes, "core {core:?}");
+            assert_ne!(hist, full_hist);
+        }
+        let (h1, _) = run(&sliced, [22, 19, 44]);
+        for core in [[8, 8, 8], [7, 19, 10]] {
+            assert_eq!(run(&sliced, core).0, h1, "core {core:?}: histogram");
+        }
+    }
 }
