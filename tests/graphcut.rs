@@ -52,7 +52,7 @@ fn score(
         data_term: cfg.data_term,
         t_g,
         lambda: cfg.lambda,
-        sigma: r.report.sigma_voxels,
+        blur: r.report.data_blur,
         spacing: [1.0; 3],
     };
     let (mut n, mut wrong_data, mut wrong_cut) = (0, 0, 0);
@@ -95,11 +95,29 @@ fn offset_points_of_the_three_material_part_get_their_true_material() {
 
 #[test]
 fn thin_plates_and_shells_keep_their_material_on_their_inner_sides() {
+    // Aluminium plates 0.8, 1.2 and 2 voxels thick, a 1-voxel steel plate (its ridge peaks
+    // below aluminium's value) and a 1-voxel aluminium shell, under a PSF of 1.6 voxels:
+    // nothing inside reaches its material's range.
     let case = phantom("plates", None, None, None);
     let (al, steel) = (1, 2);
-    let mut al_share = Vec::new();
+    let mut shares = Vec::new();
     for term in ["robust", "paper"] {
         let (cfg, r) = run(&case, &["--data-term", term]);
+        if term == "robust" {
+            let blur = r.report.data_blur.expect("the data term's blur");
+            let truth = (1.6f64 * 1.6 + 1.0 / 12.0).sqrt();
+            eprintln!(
+                "plates: Step 1's blur {:.3}, the data term's {:.3} (PSF ⊕ voxel box {truth:.3}) from {} profiles, precision {:.3}",
+                r.report.sigma_voxels.unwrap_or(f64::NAN),
+                blur.sigma,
+                blur.votes,
+                blur.precision
+            );
+            assert!(
+                (blur.sigma / truth - 1.0).abs() < 0.03,
+                "the data term's blur {blur:?} against {truth}"
+            );
+        }
         for (name, m) in [("aluminium plates and shell", al), ("steel plate", steel)] {
             let (n, wd, wc) = score(&case, &cfg, &r, |t| t == m);
             let share = 1.0 - wc as f64 / n as f64;
@@ -107,23 +125,23 @@ fn thin_plates_and_shells_keep_their_material_on_their_inner_sides() {
                 "plates, {term} data term, {name}: {n} offset-points inside, {wd} wrong by the data term alone, {wc} after the graph-cut ({:.1} % right)",
                 100.0 * share
             );
-            if m == al {
-                al_share.push(share);
-            }
+            assert!(n > 3000, "{name}: {n} offset-points inside");
+            shares.push(share);
         }
     }
-    // Issue 4 asks for ≥ 95 %; the robust term reaches about 69 % here (it was 100 % before
-    // the thresholds started keeping the plates' weaker edges, whose offset-points often see
-    // no ridge). This guards what is reached, and that the published term loses the plates.
+    // Issue 4 asks for ≥ 95 % on the aluminium parts; the robust term reaches 100 % on both
+    // the aluminium parts and the steel plate (99.5 % by the data term alone).
     assert!(
-        al_share[0] >= 0.65,
-        "robust data term: {:.3} of the points inside the thin aluminium parts are right",
-        al_share[0]
+        shares[0] >= 0.98 && shares[1] >= 0.98,
+        "robust data term: {:.3} of the points inside the thin aluminium parts and {:.3} inside the steel plate are right",
+        shares[0],
+        shares[1]
     );
     assert!(
-        al_share[1] < 0.1,
-        "the published data term was expected to lose the thin parts: {:.3}",
-        al_share[1]
+        shares[2] < 0.1 && shares[3] < 0.1,
+        "the published data term was expected to lose the thin parts: {:.3}, {:.3}",
+        shares[2],
+        shares[3]
     );
 }
 

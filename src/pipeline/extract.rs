@@ -27,7 +27,7 @@ use crate::stage::edges::sigma::GradientHistogram;
 use crate::stage::edges::{
     self, BlurSample, BrickEdges, EdgeParams, EdgeScratch, Prune, Thresholds,
 };
-use crate::stage::energy::{self, DataTerm, EnergyParams};
+use crate::stage::energy::{self, DataBlur, DataTerm, EnergyParams};
 use crate::stage::graph;
 use crate::stage::hysteresis;
 use crate::stage::implicit::{self, ImplicitBrick, ImplicitParams, OrientedPoint, ValueGradient};
@@ -65,6 +65,8 @@ pub struct EdgeReport {
     pub t_low: f64,
     /// Maxwell scale of the gradient noise (CT value per physical length).
     pub noise_scale: f64,
+    /// The blur the data term reads thin parts with (physical units).
+    pub data_blur: Option<DataBlur>,
     pub candidates: u64,
     pub kept: u64,
     pub offset_points: u64,
@@ -229,6 +231,7 @@ pub fn edges_and_labels(
         max_steps: cfg.max_steps,
         t_low,
         sigma: raw_sigma,
+        noise: report.noise_scale * std::f64::consts::SQRT_2 * d,
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
     let mut offs: Vec<Option<[OffsetPoint; 2]>> = vec![None; points.len()];
@@ -293,9 +296,13 @@ pub fn edges_and_labels(
         data_term: cfg.data_term,
         t_g: min_contrast(&cfg.materials) / (2.0 * d),
         lambda: cfg.lambda,
-        sigma: raw_sigma,
+        blur: raw_sigma.map(|s| match cfg.psf {
+            Some(_) => DataBlur::given(s),
+            None => energy::data_blur(&offs, &cfg.materials, s),
+        }),
         spacing: info.spacing,
     };
+    report.data_blur = eparams.blur;
     let node = |k: u32| &offs[(k / 2) as usize][(k % 2) as usize];
     let mut unary = Vec::with_capacity(offs.len() * 2 * cfg.materials.len());
     for o in &offs {

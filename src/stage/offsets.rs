@@ -10,20 +10,40 @@
 //!   2.45 σ from the edge) and moves no further;
 //! - a cap on the steps, counted.
 //!
-//! **Thin parts.** A plate thinner than the blur never reaches its material's value: the
-//! descent ends on the ridge of the blurred profile, whose height is only
-//! `P = Δ·erf(w/(2√2σ))` for a plate of width `w` and contrast `Δ`. Blur preserves area, so
-//! along the normal `A = ∫(I − I_out) = Δ·w`. Where the profile beyond the offset point falls
-//! back toward the value on the edge's other side (a ridge or a valley, not a step to a third
-//! material), the offset point carries this evidence as a [`Ridge`] `(P, A, I_out)`: a
-//! material `j` of contrast `Δ_j = m_j − I_out` explains it if `|Δ_j| ≥ |P|` and its predicted
-//! ridge `Δ_j·erf((A/Δ_j)/(2√2σ))` matches `P` (the data term in [`super::energy`] scores
-//! this). For plates much thinner than σ only `A` is measurable, so materials brighter than
-//! the ridge are told apart only weakly — which is the physics, not the method.
+//! **Thin parts** (METHOD.md, "What the published method does": a part thinner than the blur
+//! never reaches its material's range). A plate of width `w` and contrast `Δ` over a base
+//! value `b`, blurred by a Gaussian of width σ, has the profile
+//! `b + Δ·[Φ((s + w/2)/σ) − Φ((s − w/2)/σ)]` across it: a ridge of height
+//! `P = Δ·erf(w/(2√2σ))` and area `A = ∫(I − b) = Δ·w` (blur preserves area). The descent of
+//! an offset-point on the part's side ends on or near that ridge — from a face, but also from
+//! a part's rim, where the edge normal runs *along* the part. So the ridge is read where the
+//! point ended, across the part: along the principal axis of the Hessian of `I` at `q` (the
+//! eigenvector of the eigenvalue of largest magnitude; negative: a ridge, positive: a valley,
+//! such as a thin gap). Along that axis the profile is sampled every `d/2` by Catmull-Rom
+//! interpolation (trilinear interpolation flattens a peak by up to 4 % between grid points,
+//! Catmull-Rom by under 1 %), its top found by climbing from `q`, and its two feet by
+//! descending from the top on either side (both walks go on through wiggles of up to
+//! `2·noise`). It is a ridge if it falls back on both sides by at least half its height and
+//! stands `4·noise` above its lower foot. Its height, area and foot are then those of the
+//! least-squares fit of `b + A·G(t − t0; τ)` (a Gaussian of width τ over a base) between where
+//! the walks stopped: the extremes the walks find are biased by noise (a foot read from the
+//! lowest samples sits about a noise deviation low, which raises `A` over the ~10 voxels of
+//! the profile), the fit is not; and a box of width `w` blurred by σ is a Gaussian of width
+//! `√(σ² + w²/12)` to within 0.3 % of its height for `w ≤ 1.25σ` (1.2 % at `w = 2σ`; parts
+//! thicker still come close to their material's value). The [`Ridge`] is
+//! `(P = A/(τ√(2π)), A, b)`. A step to a flat material has one foot only, and is no ridge. How a material
+//! explains `(P, A, b)` under the blur, and how the blur is known well enough for it, is the
+//! data term's business ([`super::energy`]).
+//!
+//! Where neither side of an edge-point is a ridge, the edge is a step, and its own profile
+//! gives the blur: `σ = (I(p + 3.5σ₀n) − I(p − 3.5σ₀n)) / (√(2π)·∂I/∂n(p))`
+//! ([`OffsetPoint::step_sigma`], with `σ₀` the prior blur and the slope a central difference
+//! over `±d/10`).
 //!
 //! Fields between grid points are trilinear interpolations of grid values (METHOD.md
-//! notation): `I`, `g` (central differences, physical units) and `∇|g|` (central differences
-//! of the grid `|g|`).
+//! notation): `I`, `g` (central differences, physical units), `∇|g|` (central differences
+//! of the grid `|g|`) and the Hessian (second central differences); the profiles read `I` by
+//! Catmull-Rom.
 
 use crate::grid::Extent;
 
@@ -31,13 +51,27 @@ use crate::grid::Extent;
 pub const DEFAULT_MAX_STEPS: u32 = 8;
 /// The descent stops where `|g|` is down to this fraction of the edge's `|g(p)|`.
 pub const STOP_FRACTION: f64 = 0.05;
-/// How far along the normal (in units of σ, plus a voxel) the thin-part profile is read.
-const THIN_REACH_SIGMAS: f64 = 3.0;
-/// Stencil radius of a trilinear sample of `∇|g|`: the cell (1) plus `|g|`'s central
-/// difference (1) plus `g`'s central difference (1).
+/// How far the profile through an offset-point reaches on either side, in units of the
+/// blur σ (plus a voxel): the feet of a plate of width `w` lie `w/2 + 3σ` from its middle.
+const RIDGE_REACH_SIGMAS: f64 = 5.0;
+/// The profiles are sampled every this many `d`.
+const PROFILE_STEP: f64 = 0.5;
+/// The walks along a profile go on through wiggles up to this many noise deviations.
+const WALK_NOISE: f64 = 2.0;
+/// A ridge falls back by at least this share of its height on both sides.
+const RIDGE_FALL: f64 = 0.5;
+/// A ridge stands at least this many noise deviations above its foot.
+const RIDGE_NOISE: f64 = 4.0;
+/// Gauss-Newton iterations of a ridge's fit at most.
+const FIT_ITERATIONS: usize = 12;
+/// A step's slope is the central difference over ± this many `d` (its error, `h²/6σ²`
+/// relative, is below 0.2 % for σ ≥ 1 voxel).
+const STEP_SLOPE: f64 = 0.1;
+/// A step's rise is read this many prior σ either side of its edge-point (99.98 % of it).
+const STEP_REACH_SIGMAS: f64 = 3.5;
+/// Stencil radius of the samples beyond the point sampled: ∇|g| trilinear needs the cell
+/// (1), `|g|`'s central difference (1) and `g`'s (1); Catmull-Rom and the Hessian need 2.
 const STENCIL: f64 = 3.0;
-/// The ridge's area is integrated until the excess falls below this fraction of its peak.
-const TAIL: f64 = 0.01;
 
 #[derive(Clone, Debug)]
 pub struct OffsetParams {
@@ -45,9 +79,11 @@ pub struct OffsetParams {
     pub max_steps: u32,
     /// `T_low` of the hysteresis (gradient units): below it the descent stops.
     pub t_low: f64,
-    /// Width of the blur (PSF ⊕ voxel), physical units, for the thin-part correction;
-    /// `None` disables it.
+    /// Width of the blur (PSF ⊕ voxel), physical units, that sets how far the thin-part
+    /// profiles reach; `None` measures no ridge and no step.
     pub sigma: Option<f64>,
+    /// Standard deviation of the noise of one voxel (CT value); 0 for noise-free data.
+    pub noise: f64,
 }
 
 impl OffsetParams {
@@ -55,19 +91,21 @@ impl OffsetParams {
         self.spacing.iter().cloned().fold(f64::INFINITY, f64::min)
     }
 
-    fn thin_reach(&self) -> f64 {
+    /// Half-length (physical) of the profile through an offset-point.
+    fn ridge_reach(&self) -> f64 {
         self.sigma
-            .map_or(0.0, |s| THIN_REACH_SIGMAS * 2.0 * s + 2.0 * self.d())
+            .map_or(0.0, |s| RIDGE_REACH_SIGMAS * s + self.d())
     }
 
     /// The halo a brick needs so every sample of every offset point of its core's
     /// edge-points lies inside its sample extent: the edge-point's sub-voxel offset from its
-    /// voxel (≤ 1.5 voxels), the offset and the descent (`d/2` each step), or the thin-part
-    /// profile, whichever reaches further, plus the stencil.
+    /// voxel (≤ 1.5 voxels), the offset and the descent (`d/2` each step), the profile
+    /// through the point where it ended, plus the stencil. (The step profile, `3.5σ` about
+    /// the edge-point, reaches less far.)
     pub fn halo(&self) -> [u64; 3] {
         let d = self.d();
         let travel = (0.5 + 0.5 * self.max_steps as f64) * d;
-        let reach = travel.max(self.thin_reach());
+        let reach = travel + self.ridge_reach();
         std::array::from_fn(|a| (1.5 + reach / self.spacing[a] + STENCIL).ceil() as u64)
     }
 }
@@ -104,23 +142,26 @@ pub struct OffsetPoint {
     pub value: f32,
     /// `|g(q)|`.
     pub gmag: f32,
-    /// Evidence of a thin part on this side, where the profile is a ridge or a valley.
+    /// The ridge (or valley) of a thin part across the point, if it stands on one.
     pub ridge: Option<Ridge>,
+    /// The blur (physical) of the edge-point's own profile where it is a step — neither
+    /// side a ridge; the same on both sides.
+    pub step_sigma: Option<f32>,
     pub steps: u8,
     pub stop: Stop,
 }
 
-/// A ridge (or valley) of the profile along the normal: signed peak excess `peak` and area
-/// `area` (physical length × CT value) over the value `out` on the edge's other side.
+/// A ridge (or valley) of the profile across a thin part: signed height `peak` and area
+/// `area` (physical length × CT value) over the value `base` at its lower foot.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ridge {
     pub peak: f32,
     pub area: f32,
-    pub out: f32,
+    pub base: f32,
 }
 
 impl Ridge {
-    /// The ridge height a part of contrast `delta` (same sign as `peak`) and the observed
+    /// The ridge height a plate of contrast `delta` (same sign as `peak`) and the observed
     /// area would show under a blur of width `sigma` (physical units); `None` if `delta`
     /// is on the wrong side.
     pub fn predicted_peak(&self, delta: f64, sigma: f64) -> Option<f64> {
@@ -132,13 +173,27 @@ impl Ridge {
     }
 }
 
-/// Trilinear fields over a brick's samples.
+/// Trilinear and cubic fields over a brick's samples.
 pub struct Fields<'a> {
     ext: Extent,
+    shape: [usize; 3],
     stride: [usize; 3],
     values: &'a [f32],
     gmag: Vec<f32>,
     inv2s: [f32; 3],
+    spacing: [f64; 3],
+}
+
+/// Catmull-Rom weights of the nodes `−1, 0, 1, 2` at fraction `t ∈ [0, 1)`.
+#[inline]
+fn catmull_rom(t: f64) -> [f64; 4] {
+    let (t2, t3) = (t * t, t * t * t);
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
 }
 
 impl<'a> Fields<'a> {
@@ -166,10 +221,12 @@ impl<'a> Fields<'a> {
         }
         Fields {
             ext: *ext,
+            shape: s,
             stride,
             values,
             gmag,
             inv2s,
+            spacing,
         }
     }
 
@@ -204,6 +261,74 @@ impl<'a> Fields<'a> {
         self.trilinear(x, |i| [self.values[i], 0.0, 0.0])[0]
     }
 
+    /// `I(x)` by tricubic Catmull-Rom interpolation (nodes beyond the extent replicate its
+    /// border).
+    pub fn value_cubic(&self, x: [f64; 3]) -> f64 {
+        let mut idx = [[0usize; 4]; 3];
+        let mut w = [[0f64; 4]; 3];
+        for a in 0..3 {
+            let l = x[a] - self.ext.min[a] as f64;
+            let f = l.floor();
+            w[a] = catmull_rom(l - f);
+            let top = self.shape[a] as i64 - 1;
+            for (k, slot) in idx[a].iter_mut().enumerate() {
+                *slot = (f as i64 + k as i64 - 1).clamp(0, top) as usize * self.stride[a];
+            }
+        }
+        let mut acc = 0.0;
+        for (&oz, &wz) in idx[2].iter().zip(&w[2]) {
+            let mut plane = 0.0;
+            for (&oy, &wy) in idx[1].iter().zip(&w[1]) {
+                let row = &self.values[oz + oy..];
+                let line: f64 = idx[0]
+                    .iter()
+                    .zip(&w[0])
+                    .map(|(&ox, &wx)| wx * row[ox] as f64)
+                    .sum();
+                plane += wy * line;
+            }
+            acc += wz * plane;
+        }
+        acc
+    }
+
+    /// The Hessian of `I` at `x` (physical units): trilinear interpolation of second
+    /// central differences at the grid points.
+    pub fn hessian(&self, x: [f64; 3]) -> [[f64; 3]; 3] {
+        let mut base = [0usize; 3];
+        let mut t = [0f64; 3];
+        for a in 0..3 {
+            let l = x[a] - self.ext.min[a] as f64;
+            let hi = self.shape[a].saturating_sub(3).max(1) as f64;
+            let f = l.floor().clamp(1.0, hi);
+            base[a] = f as usize;
+            t[a] = (l - f).clamp(0.0, 1.0);
+        }
+        let (v, s, sp) = (self.values, self.stride, self.spacing);
+        let at = |i: usize| v[i] as f64;
+        let mut h = [0f64; 6];
+        for corner in 0..8 {
+            let c = [corner & 1, (corner >> 1) & 1, corner >> 2];
+            let w: f64 = (0..3)
+                .map(|a| if c[a] == 1 { t[a] } else { 1.0 - t[a] })
+                .product();
+            if w == 0.0 {
+                continue;
+            }
+            let i: usize = (0..3).map(|a| (base[a] + c[a]) * s[a]).sum();
+            let centre = at(i);
+            for a in 0..3 {
+                h[a] += w * (at(i + s[a]) + at(i - s[a]) - 2.0 * centre) / (sp[a] * sp[a]);
+            }
+            for (k, (a, b)) in [(0, 1), (0, 2), (1, 2)].into_iter().enumerate() {
+                let cross = at(i + s[a] + s[b]) - at(i + s[a] - s[b]) - at(i - s[a] + s[b])
+                    + at(i - s[a] - s[b]);
+                h[3 + k] += w * cross / (4.0 * sp[a] * sp[b]);
+            }
+        }
+        [[h[0], h[3], h[4]], [h[3], h[1], h[5]], [h[4], h[5], h[2]]]
+    }
+
     /// `g(x)`, the trilinear interpolation of the grid gradients.
     pub fn gradient(&self, x: [f64; 3]) -> [f32; 3] {
         let (v, s, h) = (self.values, self.stride, self.inv2s);
@@ -236,6 +361,46 @@ fn norm(v: [f32; 3]) -> f32 {
 /// `erf`, from Step 1's `erfc` (fractional error below 1.2·10⁻⁷).
 pub fn erf(x: f64) -> f64 {
     1.0 - super::edges::sigma::erfc(x)
+}
+
+/// The eigenvalue of largest magnitude of the symmetric matrix `m` and its unit
+/// eigenvector (cyclic Jacobi rotations).
+pub fn principal_axis(m: [[f64; 3]; 3]) -> (f64, [f64; 3]) {
+    let mut a = m;
+    let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    for _ in 0..32 {
+        let off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
+        let diag = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2];
+        if off.is_nan() || off <= 1e-30 * diag {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            if a[p][q] == 0.0 {
+                continue;
+            }
+            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+            let t = if theta >= 0.0 { 1.0 } else { -1.0 } / (theta.abs() + theta.hypot(1.0));
+            let c = 1.0 / t.hypot(1.0);
+            let s = t * c;
+            for row in a.iter_mut() {
+                let (kp, kq) = (row[p], row[q]);
+                row[p] = c * kp - s * kq;
+                row[q] = s * kp + c * kq;
+            }
+            let (rp, rq) = (a[p], a[q]);
+            a[p] = std::array::from_fn(|k| c * rp[k] - s * rq[k]);
+            a[q] = std::array::from_fn(|k| s * rp[k] + c * rq[k]);
+            for row in v.iter_mut() {
+                let (kp, kq) = (row[p], row[q]);
+                row[p] = c * kp - s * kq;
+                row[q] = s * kp + c * kq;
+            }
+        }
+    }
+    let i = (0..3)
+        .max_by(|&x, &y| a[x][x].abs().total_cmp(&a[y][y].abs()))
+        .unwrap_or(0);
+    (a[i][i], [v[0][i], v[1][i], v[2][i]])
 }
 
 /// The descent of one offset-point from `p` towards `side · n`.
@@ -274,64 +439,222 @@ fn descend(f: &Fields, e: &EdgeInput, side: f64, prm: &OffsetParams) -> OffsetPo
         value,
         gmag: norm(f.gradient(q)),
         ridge: None,
+        step_sigma: None,
         steps: steps as u8,
         stop,
     }
 }
 
-/// The ridge evidence of `near` (the offset point on side `side`) over `out`, the value on
-/// the other side; `None` where the profile is a step rather than a ridge or valley.
-fn ridge(
-    f: &Fields,
-    e: &EdgeInput,
-    side: f64,
-    near: f32,
-    out: f32,
-    prm: &OffsetParams,
-) -> Option<Ridge> {
-    prm.sigma?;
-    let peak = (near - out) as f64;
-    if peak == 0.0 {
-        return None;
+/// The profile `sgn·I(q + t·u)` at `t = (i − k)·h`, `i ∈ [0, 2k]`, sampled by Catmull-Rom on
+/// first use (most walks stop well before the ends).
+struct Profile<'p, 'a> {
+    f: &'p Fields<'a>,
+    q: [f64; 3],
+    /// `h·u` in voxel units.
+    step: [f64; 3],
+    k: usize,
+    sgn: f64,
+    y: &'p mut Vec<f64>,
+}
+
+impl Profile<'_, '_> {
+    fn len(&self) -> usize {
+        self.y.len()
     }
-    let sgn = peak.signum();
-    let reach = prm.thin_reach();
-    let h = 0.25 * prm.d();
-    let at = |t: f64| -> f64 {
-        let x: [f64; 3] =
-            std::array::from_fn(|a| e.pos[a] + side * t * e.normal[a] / prm.spacing[a]);
-        sgn * (f.value(x) as f64 - out as f64)
+
+    fn at(&mut self, i: usize) -> f64 {
+        if self.y[i].is_nan() {
+            let t = i as f64 - self.k as f64;
+            let x: [f64; 3] = std::array::from_fn(|a| self.q[a] + t * self.step[a]);
+            self.y[i] = self.sgn * self.f.value_cubic(x);
+        }
+        self.y[i]
+    }
+
+    /// From `from`, in direction `dir`, while the profile does not turn against `sense`
+    /// (+1: climbing, −1: descending) by more than `tol`: the index of the extreme reached
+    /// and the index where the walk stopped.
+    fn walk(&mut self, from: usize, dir: isize, sense: f64, tol: f64) -> (usize, usize) {
+        let (mut j, mut best) = (from, from);
+        let mut extreme = self.at(from);
+        loop {
+            let Some(next) = j.checked_add_signed(dir).filter(|&n| n < self.len()) else {
+                return (best, j);
+            };
+            let v = self.at(next);
+            if sense * (v - extreme) < -tol {
+                return (best, j);
+            }
+            j = next;
+            if sense * (v - extreme) > 0.0 {
+                (best, extreme) = (j, v);
+            }
+        }
+    }
+
+    /// Mean over `j ± 2` samples (within range): a foot's level, steadier than one sample
+    /// under noise.
+    fn level(&mut self, j: usize) -> f64 {
+        let (lo, hi) = (j.saturating_sub(2), (j + 2).min(self.len() - 1));
+        (lo..=hi).map(|i| self.at(i)).sum::<f64>() / (hi - lo + 1) as f64
+    }
+}
+
+/// The least-squares fit of `b + A·G(t − t0; τ)` (`G` the unit-area Gaussian of width τ) to
+/// the samples `y[i]` at `t = i·h`: `(b, A, t0, τ)`. `b` and `A` are solved in closed form
+/// for each `(t0, ln τ)`, which Gauss-Newton (numerical Jacobian, halved steps) refines from
+/// `start`.
+fn fit_gaussian(y: &[f64], h: f64, start: (f64, f64)) -> Option<(f64, f64, f64, f64)> {
+    let n = y.len() as f64;
+    let sy: f64 = y.iter().sum();
+    let norm = 1.0 / (2.0 * std::f64::consts::PI).sqrt();
+    // Residuals into `r` for (t0, ln τ); the linear coefficients and the sum of squares.
+    let eval = |t0: f64, lt: f64, r: &mut Vec<f64>| -> Option<(f64, f64, f64)> {
+        let tau = lt.exp();
+        if !(tau.is_finite() && tau > 1e-3 * h) {
+            return None;
+        }
+        // exp(−u²/2) at u = (i·h − t0)/τ by recurrence: three exponentials, not one a sample.
+        let (du, u0) = (h / tau, -t0 / tau);
+        let (mut e, mut ratio, decay) = (
+            (-0.5 * u0 * u0).exp(),
+            (-u0 * du - 0.5 * du * du).exp(),
+            (-du * du).exp(),
+        );
+        r.clear();
+        r.extend((0..y.len()).map(|_| {
+            let g = norm / tau * e;
+            e *= ratio;
+            ratio *= decay;
+            g
+        }));
+        let (sg, sgg, sgy) = r.iter().zip(y).fold((0.0, 0.0, 0.0), |(a, b, c), (g, v)| {
+            (a + g, b + g * g, c + g * v)
+        });
+        let det = n * sgg - sg * sg;
+        if det.is_nan() || det.abs() <= 1e-12 * n * sgg {
+            return None;
+        }
+        let amp = (n * sgy - sg * sy) / det;
+        let base = (sy - amp * sg) / n;
+        let mut rss = 0.0;
+        for (g, v) in r.iter_mut().zip(y) {
+            *g = base + amp * *g - v;
+            rss += *g * *g;
+        }
+        Some((base, amp, rss))
     };
-    // Along this side: the largest excess, until the profile falls back near `out`.
-    let (mut best, mut area, mut returned, mut t) = (0.0f64, 0.0f64, false, 0.0f64);
-    while t <= reach {
-        let v = at(t);
-        best = best.max(v);
-        if t > 0.0 && v < TAIL * best {
-            returned = true;
+    let (mut t0, mut lt) = (start.0, start.1.ln());
+    let (mut r0, mut r1, mut r2) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut base, mut amp, mut rss) = eval(t0, lt, &mut r0)?;
+    let (dt, dl) = (1e-4 * h, 1e-4);
+    for _ in 0..FIT_ITERATIONS {
+        eval(t0 + dt, lt, &mut r1)?;
+        eval(t0, lt + dl, &mut r2)?;
+        // Normal equations of the numerical Jacobian J = [(r1 − r0)/dt, (r2 − r0)/dl].
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for ((&e0, &e1), &e2) in r0.iter().zip(&r1).zip(&r2) {
+            let (j1, j2) = ((e1 - e0) / dt, (e2 - e0) / dl);
+            a11 += j1 * j1;
+            a12 += j1 * j2;
+            a22 += j2 * j2;
+            b1 += j1 * e0;
+            b2 += j2 * e0;
+        }
+        let det = a11 * a22 - a12 * a12;
+        if det.is_nan() || det <= 0.0 {
             break;
         }
-        area += v.max(0.0) * h;
-        t += h;
+        let (mut s1, mut s2) = (-(a22 * b1 - a12 * b2) / det, -(a11 * b2 - a12 * b1) / det);
+        let mut improved = false;
+        for _ in 0..8 {
+            if let Some((b, a, e)) = eval(t0 + s1, lt + s2, &mut r1)
+                && e < rss
+            {
+                (t0, lt, base, amp) = (t0 + s1, lt + s2, b, a);
+                improved = rss - e > 1e-12 * rss;
+                rss = e;
+                std::mem::swap(&mut r0, &mut r1);
+                break;
+            }
+            s1 *= 0.5;
+            s2 *= 0.5;
+        }
+        if !improved {
+            break;
+        }
     }
-    if !returned || best < 0.5 * sgn * peak {
+    Some((base, amp, t0, lt.exp()))
+}
+
+/// The ridge or valley of a thin part across `q`, if `q` stands on one (see the module
+/// docs). `buf` is scratch.
+fn ridge_at(f: &Fields, q: [f64; 3], prm: &OffsetParams, buf: &mut Vec<f64>) -> Option<Ridge> {
+    prm.sigma?;
+    let (lambda, u) = principal_axis(f.hessian(q));
+    if lambda.is_nan() || lambda == 0.0 {
         return None;
     }
-    // Back across the edge, the rise from the other side.
-    let mut t = h;
-    while t <= reach {
-        let v = at(-t);
-        if v < TAIL * best {
-            break;
-        }
-        area += v.max(0.0) * h;
-        t += h;
+    // Work on `sgn·I`, so that the part is always a ridge.
+    let h = PROFILE_STEP * prm.d();
+    let k = (prm.ridge_reach() / h).ceil() as usize;
+    buf.clear();
+    buf.resize(2 * k + 1, f64::NAN);
+    let mut y = Profile {
+        f,
+        q,
+        step: std::array::from_fn(|a| h * u[a] / prm.spacing[a]),
+        k,
+        sgn: if lambda < 0.0 { 1.0 } else { -1.0 },
+        y: buf,
+    };
+    let tol = WALK_NOISE * prm.noise;
+    let (up_l, up_r) = (y.walk(k, -1, 1.0, tol).0, y.walk(k, 1, 1.0, tol).0);
+    let top = if y.at(up_l) > y.at(up_r) { up_l } else { up_r };
+    if top == 0 || top == 2 * k {
+        return None;
+    }
+    let ((foot_l, end_l), (foot_r, end_r)) =
+        (y.walk(top, -1, -1.0, tol), y.walk(top, 1, -1.0, tol));
+    let (yl, yr) = (y.level(foot_l), y.level(foot_r));
+    let rough = y.at(top) - yl.min(yr);
+    if rough.is_nan()
+        || rough <= RIDGE_NOISE * prm.noise
+        || y.at(top) - yl.max(yr) < RIDGE_FALL * rough
+    {
+        return None;
+    }
+    let sgn = y.sgn;
+    let y = &y.y[..];
+    // The ridge between where the walks down stopped, fitted.
+    let span = &y[end_l..=end_r];
+    let rough_area = span.iter().map(|v| v - yl.min(yr)).sum::<f64>() * h;
+    let width = (rough_area / (rough * (2.0 * std::f64::consts::PI).sqrt())).max(h);
+    let (base, area, _, tau) = fit_gaussian(span, h, ((top - end_l) as f64 * h, width))?;
+    let height = area / (tau * (2.0 * std::f64::consts::PI).sqrt());
+    if !(area > 0.0 && height > RIDGE_NOISE * prm.noise && tau > h && tau < prm.ridge_reach()) {
+        return None;
     }
     Some(Ridge {
-        peak: (sgn * best) as f32,
+        peak: (sgn * height) as f32,
         area: (sgn * area) as f32,
-        out,
+        base: (sgn * base) as f32,
     })
+}
+
+/// The blur (physical) of the step profile through the edge-point `e`.
+fn step_sigma(f: &Fields, e: &EdgeInput, prm: &OffsetParams) -> Option<f32> {
+    let sigma = prm.sigma?;
+    let at = |t: f64| -> f64 {
+        let x: [f64; 3] = std::array::from_fn(|a| e.pos[a] + t * e.normal[a] / prm.spacing[a]);
+        f.value_cubic(x)
+    };
+    let h = STEP_SLOPE * prm.d();
+    let slope = (at(h) - at(-h)) / (2.0 * h);
+    let reach = STEP_REACH_SIGMAS * sigma;
+    let rise = at(reach) - at(-reach);
+    let s = rise / (slope * (2.0 * std::f64::consts::PI).sqrt());
+    (s.is_finite() && s > 0.0).then_some(s as f32)
 }
 
 /// Both offset-points (`+n` side first) of every edge-point. `values` is laid out over
@@ -343,15 +666,21 @@ pub fn offsets(
     params: &OffsetParams,
 ) -> Vec<[OffsetPoint; 2]> {
     let f = Fields::new(values, ext, params.spacing);
+    let mut buf = Vec::new();
     edges
         .iter()
         .map(|e| {
-            let mut plus = descend(&f, e, 1.0, params);
-            let mut minus = descend(&f, e, -1.0, params);
-            let (p0, m0) = (plus.value, minus.value);
-            plus.ridge = ridge(&f, e, 1.0, p0, m0, params);
-            minus.ridge = ridge(&f, e, -1.0, m0, p0, params);
-            [plus, minus]
+            let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
+            for q in pair.iter_mut() {
+                q.ridge = ridge_at(&f, q.pos, params, &mut buf);
+            }
+            if pair.iter().all(|q| q.ridge.is_none()) {
+                let s = step_sigma(&f, e, params);
+                for q in pair.iter_mut() {
+                    q.step_sigma = s;
+                }
+            }
+            pair
         })
         .collect()
 }
@@ -364,9 +693,11 @@ mod tests {
         0.5 * (1.0 + erf(x / std::f64::consts::SQRT_2))
     }
 
-    /// A volume over `ext` from a function of x only.
-    fn volume(ext: &Extent, f: impl Fn(f64) -> f64) -> Vec<f32> {
-        ext.points().map(|p| f(p[0] as f64) as f32).collect()
+    /// A volume over `ext` from a function of the voxel position.
+    fn volume(ext: &Extent, f: impl Fn([f64; 3]) -> f64) -> Vec<f32> {
+        ext.points()
+            .map(|p| f(p.map(|c| c as f64)) as f32)
+            .collect()
     }
 
     fn params(sigma: Option<f64>) -> OffsetParams {
@@ -375,7 +706,14 @@ mod tests {
             max_steps: DEFAULT_MAX_STEPS,
             t_low: 10.0,
             sigma,
+            noise: 0.0,
         }
+    }
+
+    /// A plate `[a, a + w]` of contrast `delta` over `base` along coordinate `axis`,
+    /// blurred by `sigma`.
+    fn plate(x: [f64; 3], axis: usize, a: f64, w: f64, delta: f64, base: f64, sigma: f64) -> f64 {
+        base + delta * (phi((x[axis] - a) / sigma) - phi((x[axis] - a - w) / sigma))
     }
 
     #[test]
@@ -392,10 +730,53 @@ mod tests {
     }
 
     #[test]
+    fn cubic_values_and_the_hessian_are_exact_for_a_quadratic() {
+        let ext = Extent::new([-4, -5, -3], [6, 5, 7]);
+        let q = |x: [f64; 3]| {
+            3.0 + 0.5 * x[0] - 2.0 * x[1] + 0.25 * x[0] * x[0] - 0.75 * x[1] * x[2]
+                + 1.5 * x[2] * x[2]
+                + 0.5 * x[0] * x[2]
+        };
+        let v = volume(&ext, q);
+        let spacing = [1.0; 3];
+        let f = Fields::new(&v, &ext, spacing);
+        for x in [[0.3, -0.7, 1.2], [1.9, 0.05, -0.45], [-1.5, 2.25, 3.0]] {
+            assert!((f.value_cubic(x) - q(x)).abs() < 1e-3, "{x:?}");
+            let h = f.hessian(x);
+            let want = [[0.5, 0.0, 0.5], [0.0, 0.0, -0.75], [0.5, -0.75, 3.0]];
+            for a in 0..3 {
+                for b in 0..3 {
+                    assert!((h[a][b] - want[a][b]).abs() < 1e-4, "{x:?}: {h:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_principal_axis_is_the_eigenvector_of_the_largest_magnitude() {
+        // R·diag(1, −4, 2)·Rᵀ for a rotation R.
+        let (c, s) = (0.6f64, 0.8f64);
+        let r = [
+            [c, -s, 0.0],
+            [s * 0.6, c * 0.6, -0.8],
+            [s * 0.8, c * 0.8, 0.6],
+        ];
+        let l = [1.0, -4.0, 2.0];
+        let m: [[f64; 3]; 3] = std::array::from_fn(|i| {
+            std::array::from_fn(|j| (0..3).map(|k| r[i][k] * l[k] * r[j][k]).sum())
+        });
+        let (lambda, u) = principal_axis(m);
+        assert!((lambda + 4.0).abs() < 1e-9, "{lambda}");
+        let dot: f64 = (0..3).map(|i| u[i] * r[i][1]).sum();
+        assert!((dot.abs() - 1.0).abs() < 1e-9, "{u:?}");
+        assert_eq!(principal_axis([[0.0; 3]; 3]).0, 0.0);
+    }
+
+    #[test]
     fn offset_points_of_a_blurred_step_descend_into_the_flat_materials() {
         let ext = Extent::new([-12, -6, -6], [28, 6, 6]);
         let sigma = 1.2;
-        let v = volume(&ext, |x| 1000.0 + 11000.0 * phi((x - 8.3) / sigma));
+        let v = volume(&ext, |x| 1000.0 + 11000.0 * phi((x[0] - 8.3) / sigma));
         let e = EdgeInput {
             pos: [8.3, 0.0, 0.0],
             normal: [1.0, 0.0, 0.0],
@@ -411,9 +792,24 @@ mod tests {
         assert!((minus.value - 1000.0).abs() < 600.0, "{minus:?}");
         assert_eq!(plus.stop, Stop::Flat);
         assert_eq!(minus.stop, Stop::Flat);
-        // A step is not a thin part.
+        // A step is not a thin part, and its profile gives the blur.
         assert_eq!(plus.ridge, None);
         assert_eq!(minus.ridge, None);
+        let s = plus.step_sigma.expect("a step's blur") as f64;
+        assert!((s / sigma - 1.0).abs() < 0.01, "{s}");
+        assert_eq!(minus.step_sigma, plus.step_sigma);
+    }
+
+    /// The edge-point of a blurred plate `[a, a + w]` along x: the steepest point left of it.
+    fn plate_edge(a: f64, w: f64, sigma: f64) -> f64 {
+        let slope = |x: f64| {
+            phi((x - a) / sigma) - phi((x - a - w) / sigma) - phi((x - 0.01 - a) / sigma)
+                + phi((x - 0.01 - a - w) / sigma)
+        };
+        (0..4000)
+            .map(|k| a + w / 2.0 - k as f64 * 0.001)
+            .max_by(|x, y| slope(*x).total_cmp(&slope(*y)))
+            .unwrap()
     }
 
     #[test]
@@ -421,39 +817,139 @@ mod tests {
         let ext = Extent::new([-14, -6, -6], [30, 6, 6]);
         let sigma = 1.6;
         for width in [0.8, 1.2, 2.0] {
-            let (a, b) = (8.0, 8.0 + width);
-            // A box of width `width` blurred by a Gaussian: Φ((x−a)/σ) − Φ((x−b)/σ).
-            let v = volume(&ext, |x| {
-                1000.0 + 29000.0 * (phi((x - a) / sigma) - phi((x - b) / sigma))
-            });
-            // The edge-point sits at the profile's steepest point, left of the ridge.
-            let slope = |x: f64| {
-                phi((x - a) / sigma) - phi((x - b) / sigma) - phi((x - 0.01 - a) / sigma)
-                    + phi((x - 0.01 - b) / sigma)
-            };
-            let px = (0..4000)
-                .map(|k| a + width / 2.0 - k as f64 * 0.001)
-                .max_by(|x, y| slope(*x).total_cmp(&slope(*y)))
-                .unwrap();
-            let e = EdgeInput {
-                pos: [px, 0.0, 0.0],
-                normal: [1.0, 0.0, 0.0],
-                gmag: 5000.0,
-            };
-            let [plus, minus] = offsets(&v, &ext, &[e], &params(Some(sigma)))[0];
-            assert!(plus.value < 0.7 * 30000.0, "the raw ridge is low: {plus:?}");
-            let r = plus.ridge.expect("a ridge");
-            assert!(
-                (r.area as f64 - 29000.0 * width).abs() < 0.03 * 29000.0 * width,
-                "width {width}: {r:?}"
-            );
-            let steel = r.predicted_peak(29000.0, sigma).unwrap();
-            assert!(
-                (steel - r.peak as f64).abs() < 0.03 * r.peak as f64,
-                "width {width}: steel predicts {steel}, {r:?}"
-            );
-            assert!(r.predicted_peak(-500.0, sigma).is_none());
-            assert_eq!(minus.ridge, None, "the air side is a flat, not a thin part");
+            for a in [8.0, 8.3, 8.5] {
+                let v = volume(&ext, |x| plate(x, 0, a, width, 29000.0, 1000.0, sigma));
+                let e = EdgeInput {
+                    pos: [plate_edge(a, width, sigma), 0.0, 0.0],
+                    normal: [1.0, 0.0, 0.0],
+                    gmag: 5000.0,
+                };
+                let [plus, minus] = offsets(&v, &ext, &[e], &params(Some(sigma)))[0];
+                assert!(plus.value < 0.7 * 30000.0, "the raw ridge is low: {plus:?}");
+                let r = plus.ridge.expect("a ridge");
+                let case = format!("width {width} at {a}: {r:?}");
+                assert!((r.base - 1000.0).abs() < 0.001 * 29000.0, "{case}");
+                assert!(
+                    (r.area as f64 - 29000.0 * width).abs() < 0.01 * 29000.0 * width,
+                    "{case}"
+                );
+                let steel = r.predicted_peak(29000.0, sigma).unwrap();
+                assert!(
+                    (steel / r.peak as f64 - 1.0).abs() < 0.01,
+                    "{case}: {steel}"
+                );
+                assert!(r.predicted_peak(-500.0, sigma).is_none());
+                assert_eq!(minus.ridge, None, "the air side is a flat, not a thin part");
+                assert_eq!(plus.step_sigma, None, "a plate's face is no step");
+            }
         }
+    }
+
+    #[test]
+    fn a_point_inside_a_plate_near_its_rim_reads_the_ridge_across_the_plate() {
+        // A plate thin along z; the point's edge normal (its rim) would run along x, but the
+        // ridge is read along the Hessian's principal axis.
+        let ext = Extent::new([-6, -6, -14], [6, 6, 16]);
+        let sigma = 1.6;
+        let v = volume(&ext, |x| plate(x, 2, 0.3, 1.0, 11000.0, 1000.0, sigma));
+        let f = Fields::new(&v, &ext, [1.0; 3]);
+        let mut buf = Vec::new();
+        for z in [0.8, 1.5, -0.4] {
+            let r = ridge_at(&f, [0.2, -0.1, z], &params(Some(sigma)), &mut buf).expect("ridge");
+            assert!((r.area - 11000.0).abs() < 110.0, "{z}: {r:?}");
+            let want = 11000.0 * erf(1.0 / (2.0 * std::f64::consts::SQRT_2 * sigma));
+            assert!((r.peak as f64 / want - 1.0).abs() < 0.01, "{z}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn a_thin_gap_is_a_valley_over_the_material_around_it() {
+        let ext = Extent::new([-6, -6, -14], [6, 6, 16]);
+        let sigma = 1.3;
+        let v = volume(&ext, |x| plate(x, 2, 1.0, 1.5, -11000.0, 12000.0, sigma));
+        let f = Fields::new(&v, &ext, [1.0; 3]);
+        let r = ridge_at(&f, [0.0, 0.0, 1.9], &params(Some(sigma)), &mut Vec::new()).unwrap();
+        assert!((r.base - 12000.0).abs() < 0.001 * 11000.0, "{r:?}");
+        assert!(
+            (r.area + 11000.0 * 1.5).abs() < 0.01 * 11000.0 * 1.5,
+            "{r:?}"
+        );
+        assert!(r.peak < 0.0 && r.peak > -11000.0, "{r:?}");
+    }
+
+    /// Uniform deviates in `[−0.5, 0.5)`.
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
+    #[test]
+    fn under_noise_the_fitted_ridge_stays_unbiased() {
+        // A 1-voxel steel-like plate along z, white noise of 1 % of its contrast per voxel:
+        // the walks' extremes are biased by the noise, the fit is not.
+        let ext = Extent::new([-16, -16, -14], [16, 16, 16]);
+        let sigma = 1.6;
+        let dev = 290.0;
+        let mut rnd = uniform(5);
+        let v: Vec<f32> = ext
+            .points()
+            .map(|p| {
+                let x = p.map(|c| c as f64);
+                (plate(x, 2, 0.3, 1.0, 29000.0, 1000.0, sigma) + dev * 12f64.sqrt() * rnd()) as f32
+            })
+            .collect();
+        let f = Fields::new(&v, &ext, [1.0; 3]);
+        let mut prm = params(Some(sigma));
+        prm.noise = dev;
+        let (mut n, mut peak, mut area) = (0.0, 0.0, 0.0);
+        for i in 0..100 {
+            let x = [(i % 10) as f64 - 4.5, (i / 10) as f64 - 4.5, 0.8];
+            if let Some(r) = ridge_at(&f, x, &prm, &mut Vec::new()) {
+                n += 1.0;
+                peak += r.peak as f64;
+                area += r.area as f64;
+            }
+        }
+        assert!(n >= 95.0, "{n} ridges of 100");
+        let want = 29000.0 * erf(1.0 / (2.0 * std::f64::consts::SQRT_2 * sigma));
+        assert!(
+            (peak / n / want - 1.0).abs() < 0.01,
+            "mean peak {} for {want}",
+            peak / n
+        );
+        assert!(
+            (area / n / 29000.0 - 1.0).abs() < 0.02,
+            "mean area {}",
+            area / n
+        );
+    }
+
+    #[test]
+    fn noise_in_a_flat_material_is_no_ridge() {
+        let ext = Extent::new([-10, -10, -10], [10, 10, 10]);
+        let mut rnd = uniform(11);
+        // Uniform noise of deviation 200/√12 ≈ 58.
+        let v: Vec<f32> = ext
+            .points()
+            .map(|_| (12000.0 + 200.0 * rnd()) as f32)
+            .collect();
+        let f = Fields::new(&v, &ext, [1.0; 3]);
+        let mut prm = params(Some(1.0));
+        prm.noise = 200.0 / 12f64.sqrt();
+        let mut found = 0;
+        for k in 0..200 {
+            let x = [
+                (k % 7) as f64 * 0.37 - 1.0,
+                (k % 5) as f64 * 0.41 - 1.0,
+                (k % 11) as f64 * 0.13 - 0.7,
+            ];
+            found += ridge_at(&f, x, &prm, &mut Vec::new()).is_some() as usize;
+        }
+        assert!(found <= 4, "{found} of 200 noise points read as thin parts");
     }
 }
