@@ -27,7 +27,7 @@ use crate::stage::edges::sigma::GradientHistogram;
 use crate::stage::edges::{
     self, BlurSample, BrickEdges, EdgeParams, EdgeScratch, Prune, Thresholds,
 };
-use crate::stage::energy::{self, DataTerm, EnergyParams};
+use crate::stage::energy::{self, DataBlur, DataTerm, EnergyParams};
 use crate::stage::graph;
 use crate::stage::hysteresis;
 use crate::stage::implicit::{self, ImplicitParams, LazyImplicit, OrientedPoint};
@@ -75,6 +75,7 @@ fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, Extra
 #[derive(serde::Serialize, serde::Deserialize)]
 struct GraphcutUnit {
     labels: Vec<[u8; 2]>,
+    data_blur: Option<DataBlur>,
     graph_edges: u64,
     components: u64,
     max_rounds: u64,
@@ -94,6 +95,8 @@ pub struct EdgeReport {
     pub t_low: f64,
     /// Maxwell scale of the gradient noise (CT value per physical length).
     pub noise_scale: f64,
+    /// The blur the data term reads thin parts with (physical units).
+    pub data_blur: Option<DataBlur>,
     pub candidates: u64,
     pub kept: u64,
     pub offset_points: u64,
@@ -284,6 +287,7 @@ pub fn edges_and_labels_in(
         max_steps: cfg.max_steps,
         t_low,
         sigma: raw_sigma,
+        noise: report.noise_scale * std::f64::consts::SQRT_2 * d,
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
     let mut offs: Vec<Option<[OffsetPoint; 2]>> = vec![None; points.len()];
@@ -363,6 +367,7 @@ pub fn edges_and_labels_in(
             u
         }
     };
+    report.data_blur = unit.data_blur;
     report.graph_edges = unit.graph_edges;
     report.components = unit.components;
     report.max_rounds = unit.max_rounds;
@@ -408,9 +413,13 @@ fn graphcut(
         data_term: cfg.data_term,
         t_g: min_contrast(&cfg.materials) / (2.0 * d),
         lambda: cfg.lambda,
-        sigma: raw_sigma,
+        blur: raw_sigma.map(|s| match cfg.psf {
+            Some(_) => DataBlur::given(s),
+            None => energy::data_blur(offs, &cfg.materials, s),
+        }),
         spacing: info.spacing,
     };
+    let data_blur = eparams.blur;
     let node = |k: u32| &offs[(k / 2) as usize][(k % 2) as usize];
     let mut unary = Vec::with_capacity(offs.len() * 2 * cfg.materials.len());
     for o in offs {
@@ -442,6 +451,7 @@ fn graphcut(
         .collect();
     Ok(GraphcutUnit {
         labels,
+        data_blur,
         graph_edges,
         components: solution.stats.components.len() as u64,
         max_rounds: solution.stats.max_rounds() as u64,
