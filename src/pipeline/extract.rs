@@ -60,8 +60,9 @@ pub enum ExtractError {
 }
 
 /// Peak bytes per kept edge-point of the global structures of phases 1–2 (points,
-/// offset-points, graph, energy, α-expansion), measured on the `part` phantom.
-pub const GRAPH_BYTES_PER_POINT: u64 = 240;
+/// offset-points, graph, energy, α-expansion), measured on the `part` phantom (881 MB of
+/// anonymous memory at the graph-cut for 1.87 M edge-points).
+pub const GRAPH_BYTES_PER_POINT: u64 = 470;
 
 /// The checkpoint units of `stage` when the job keeps them.
 fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, ExtractError> {
