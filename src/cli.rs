@@ -194,13 +194,8 @@ pub enum DataTermArg {
 pub struct ExtractArgs {
     #[command(flatten)]
     pub input: InputArgs,
-    /// A material as NAME=VALUE+-TOL (or NAME=VALUE±TOL) in raw CT values; repeat it, one
-    /// per material, numbered 0, 1, 2, … in the order given.
-    #[arg(short = 'm', long = "material", value_name = "NAME=VALUE+-TOL")]
-    pub materials: Vec<String>,
-    /// Materials from a TOML file ([[material]] with name, value, tol); they come before any -m.
-    #[arg(long = "materials", value_name = "FILE.toml")]
-    pub materials_file: Option<PathBuf>,
+    #[command(flatten)]
+    pub materials: MaterialArgs,
     /// Output mesh: .ply (multi-material), .obj (a group per material pair) or .stl (one
     /// closed STL per material, OUT_NAME.stl beside OUT.stl).
     #[arg(short, long, value_name = "OUTPUT")]
@@ -217,37 +212,15 @@ pub struct ExtractArgs {
     /// Surface determination method.
     #[arg(long, value_enum, default_value = "edge")]
     pub method: Method,
-    /// The scanner's PSF width in voxels, if known (otherwise estimated from the edges).
-    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
-    pub psf: Option<f64>,
-    /// Gaussian pre-smoothing in voxels, for noisy scans.
-    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
-    pub smooth: Option<f64>,
-    /// Hysteresis thresholds.
-    #[arg(long, value_enum, default_value = "blur")]
-    pub thresholds: ThresholdArg,
-    /// Sub-voxel edge position.
-    #[arg(long, value_enum, default_value = "gaussian")]
-    pub subvoxel: SubvoxelArg,
-    /// Edge normals.
-    #[arg(long, value_enum, default_value = "gradient")]
-    pub normals: NormalsArg,
-    /// Data term of the graph-cut.
-    #[arg(long, value_enum, default_value = "robust")]
-    pub data_term: DataTermArg,
-    /// Weight λ of the smoothness term.
-    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
-    pub lambda: f64,
-    /// Steps of the offset-point descent at most (each d/2).
-    #[arg(long, default_value_t = crate::stage::offsets::DEFAULT_MAX_STEPS)]
-    pub max_steps: u32,
+    #[command(flatten)]
+    pub tuning: TuningArgs,
     #[command(flatten)]
     pub job: JobArgs,
     #[command(flatten)]
     pub run: RunArgs,
 }
 
-/// Materials as `-m` flags or a TOML file, in the same forms as `extract`'s.
+/// Materials as `-m` flags or a TOML file (`extract`, `slice`, `info --histogram`).
 #[derive(Debug, Args, Clone)]
 pub struct MaterialArgs {
     /// A material as NAME=VALUE+-TOL (or NAME=VALUE±TOL) in raw CT values; repeat it, one
@@ -270,8 +243,7 @@ pub struct HistogramArgs {
     pub materials: MaterialArgs,
 }
 
-/// The extract tuning flags that `ctmesh slice` passes on to the extract phases: the same
-/// names, defaults and meaning as `extract`'s.
+/// The method's tuning flags, shared by `extract` and `slice`.
 #[derive(Debug, Args, Clone)]
 pub struct TuningArgs {
     /// The scanner's PSF width in voxels, if known (otherwise estimated from the edges).

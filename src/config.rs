@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 
 use crate::cli::{
-    DataTermArg, ExtractArgs, InputArgs, Method, NormalsArg, RunArgs, SubvoxelArg, ThresholdArg,
+    DataTermArg, ExtractArgs, InputArgs, MaterialArgs, Method, NormalsArg, RunArgs, SubvoxelArg,
+    ThresholdArg, TuningArgs,
 };
 use crate::materials::{self, Material};
 use crate::pipeline::{Driver, PipelineError, Progress, ProgressMode};
@@ -302,18 +303,27 @@ fn output_path(
     }
 }
 
+/// The materials of `-m` flags and `--materials FILE.toml`, the file's first; not yet
+/// validated (see [`materials::validate`]).
+pub fn read_materials(m: &MaterialArgs) -> anyhow::Result<Vec<Material>> {
+    let mut ms = match &m.materials_file {
+        Some(p) => materials::read_file(p)?,
+        None => Vec::new(),
+    };
+    for f in &m.materials {
+        ms.push(materials::parse_flag(f)?);
+    }
+    Ok(ms)
+}
+
 impl ExtractConfig {
     pub fn from_args(a: &ExtractArgs) -> anyhow::Result<ExtractConfig> {
-        let run = RunConfig::from_args(&a.run)?;
-        let open = open_options(&a.input)?;
-        let mut ms = match &a.materials_file {
-            Some(p) => materials::read_file(p)?,
-            None => Vec::new(),
-        };
-        for m in &a.materials {
-            ms.push(materials::parse_flag(m)?);
-        }
-        let warnings = materials::validate(&ms)?;
+        let mut cfg = ExtractConfig::for_phases(
+            &a.input,
+            &a.materials,
+            &a.tuning,
+            RunConfig::from_args(&a.run)?,
+        )?;
         let output = match &a.output {
             None => None,
             Some(p) => {
@@ -338,6 +348,28 @@ impl ExtractConfig {
         if let Some(p) = &a.labels {
             output_path("--labels", p, &["nrrd"])?;
         }
+        cfg.output = output;
+        cfg.ascii = a.ascii;
+        cfg.edge_points = a.edge_points.clone();
+        cfg.labels = a.labels.clone();
+        cfg.method = a.method;
+        cfg.work_dir = a.job.work_dir.clone();
+        cfg.resume = a.job.resume;
+        Ok(cfg)
+    }
+
+    /// The settings the method's phases need — input, materials, tuning, run — checked as
+    /// `extract` checks them, with no outputs, the edge method and no work folder
+    /// (`ctmesh slice` runs the phases this way).
+    pub fn for_phases(
+        input: &InputArgs,
+        materials: &MaterialArgs,
+        t: &TuningArgs,
+        run: RunConfig,
+    ) -> anyhow::Result<ExtractConfig> {
+        let open = open_options(input)?;
+        let ms = read_materials(materials)?;
+        let warnings = materials::validate(&ms)?;
         let positive = |flag: &str, v: Option<f64>, max: f64| -> Result<Option<f64>, ConfigError> {
             match v {
                 Some(x) if !(x.is_finite() && x > 0.0 && x <= max) => Err(flag_error(
@@ -347,53 +379,53 @@ impl ExtractConfig {
                 v => Ok(v),
             }
         };
-        let psf = positive("--psf", a.psf, 16.0)?;
-        let smooth = positive("--smooth", a.smooth, crate::stage::edges::MAX_SMOOTH)?;
-        if !(a.lambda.is_finite() && a.lambda >= 0.0) {
+        let psf = positive("--psf", t.psf, 16.0)?;
+        let smooth = positive("--smooth", t.smooth, crate::stage::edges::MAX_SMOOTH)?;
+        if !(t.lambda.is_finite() && t.lambda >= 0.0) {
             return Err(flag_error(
                 "--lambda",
-                format!("expected a finite number ≥ 0, got {}", a.lambda),
+                format!("expected a finite number ≥ 0, got {}", t.lambda),
             )
             .into());
         }
-        if a.max_steps > 64 {
+        if t.max_steps > 64 {
             return Err(flag_error(
                 "--max-steps",
-                format!("expected at most 64, got {}", a.max_steps),
+                format!("expected at most 64, got {}", t.max_steps),
             )
             .into());
         }
         Ok(ExtractConfig {
-            input: a.input.input.clone(),
+            input: input.input.clone(),
             open,
             run,
             materials: ms,
             warnings,
-            output,
-            ascii: a.ascii,
-            edge_points: a.edge_points.clone(),
-            labels: a.labels.clone(),
-            method: a.method,
+            output: None,
+            ascii: false,
+            edge_points: None,
+            labels: None,
+            method: Method::Edge,
             psf,
             smooth,
-            paper_thresholds: a.thresholds == ThresholdArg::Paper,
-            subvoxel: match a.subvoxel {
+            paper_thresholds: t.thresholds == ThresholdArg::Paper,
+            subvoxel: match t.subvoxel {
                 SubvoxelArg::Gaussian => Subvoxel::Gaussian,
                 SubvoxelArg::ZeroCrossing => Subvoxel::ZeroCrossing,
                 SubvoxelArg::Parabola => Subvoxel::Parabola,
             },
-            normals: match a.normals {
+            normals: match t.normals {
                 NormalsArg::Gradient => Normals::Gradient,
                 NormalsArg::Paper => Normals::Paper,
             },
-            data_term: match a.data_term {
+            data_term: match t.data_term {
                 DataTermArg::Robust => DataTerm::Robust,
                 DataTermArg::Paper => DataTerm::Paper,
             },
-            lambda: a.lambda,
-            max_steps: a.max_steps,
-            work_dir: a.job.work_dir.clone(),
-            resume: a.job.resume,
+            lambda: t.lambda,
+            max_steps: t.max_steps,
+            work_dir: None,
+            resume: false,
         })
     }
 

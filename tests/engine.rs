@@ -204,9 +204,14 @@ fn jobs_killed_at_random_moments_resume_to_the_same_bytes() {
         let work = case.path(&format!("job{n}"));
         let out = case.path(&format!("out{n}"));
         let count = std::sync::atomic::AtomicUsize::new(0);
-        let (_, _, _) = job.interrupt(&out, &work, false, libc::SIGKILL, |_| {
+        let (status, log, sent) = job.interrupt(&out, &work, false, libc::SIGKILL, |_| {
             count.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1 >= n
         });
+        assert!(
+            sent && status.is_none(),
+            "not killed after line {n}:\n{log}"
+        );
+        assert!(!out.join("m.ply").exists(), "a mesh appeared though killed");
         let (code, log) = job.run(&out, Some(&work), true);
         assert_eq!(code, 0, "kill after line {n}: {log}");
         assert!(

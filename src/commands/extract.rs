@@ -69,7 +69,7 @@ fn run_job(
         Method::Edge => {
             let mut r = extract::edges_and_labels_in(cfg, vol, driver, w)?;
             // The offset-points served the graph-cut; meshing needs only the edge-points
-            // and their labels (about 110 of 170 bytes per edge-point freed).
+            // and their labels (two 56-byte offset-points per edge-point freed).
             drop(std::mem::take(&mut r.offsets));
             if let Some(p) = &cfg.edge_points {
                 write_edge_points(p, &r, vol, cfg.ascii)

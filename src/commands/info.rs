@@ -9,9 +9,9 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use crate::cli::InfoArgs;
-use crate::config::{RunConfig, flag_error, open_options};
+use crate::config::{RunConfig, flag_error, open_options, read_materials};
 use crate::grid::BrickGrid;
-use crate::materials::{self, Material};
+use crate::materials::Material;
 use crate::picture::histogram::{self, Band};
 use crate::picture::raster::{check_png_path, write_png};
 use crate::pipeline::{BrickData, Driver};
@@ -70,13 +70,7 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report 
 /// one is enough: a band needs no partner).
 fn given_materials(args: &InfoArgs) -> Result<Vec<Material>> {
     let m = &args.pictures.materials;
-    let mut ms = match &m.materials_file {
-        Some(p) => materials::read_file(p)?,
-        None => Vec::new(),
-    };
-    for f in &m.materials {
-        ms.push(materials::parse_flag(f)?);
-    }
+    let ms = read_materials(m)?;
     if !ms.is_empty() && args.pictures.histogram.is_none() {
         let flag = if m.materials.is_empty() {
             "--materials"

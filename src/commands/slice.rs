@@ -10,14 +10,12 @@
 //! it is not guaranteed to be the same bit for bit. With `--mesh M.ply` (and optionally
 //! `--edge-points E.ply`) nothing is recomputed: the picture shows those files.
 
-use std::ffi::OsString;
 use std::time::Instant;
 
 use anyhow::{Result, anyhow};
-use clap::{Parser, ValueEnum};
 
-use crate::cli::{AxisArg, Cli, Command, SliceArgs};
-use crate::config::{ExtractConfig, RunConfig, open_options};
+use crate::cli::{AxisArg, SliceArgs};
+use crate::config::{ExtractConfig, RunConfig};
 use crate::mesh::points::read_points;
 use crate::mesh::{Frame, read_ply};
 use crate::picture::PictureError;
@@ -33,75 +31,14 @@ use crate::volume::{self, Volume};
 /// up to 4 voxels.
 pub const MIN_SLAB: u64 = 4;
 
-fn value_name<T: ValueEnum>(v: &T) -> Option<String> {
-    v.to_possible_value().map(|p| p.get_name().to_string())
-}
-
-/// The job settings the extract phases need, checked exactly as `extract` checks them:
-/// the materials and tuning flags are handed to `extract`'s own parser and
-/// [`ExtractConfig::from_args`], so every rule and message is the same (and flags that
-/// `extract` gains later take their defaults here). The output it is given is a
-/// placeholder that is never written; no output is kept in the result.
+/// The job settings the extract phases need, checked exactly as `extract` checks them.
 fn extract_config(args: &SliceArgs) -> Result<ExtractConfig> {
-    let t = &args.tuning;
-    let mut argv: Vec<OsString> = vec![
-        "ctmesh".into(),
-        "extract".into(),
-        args.input.input.clone().into_os_string(),
-    ];
-    if let Some(f) = &args.materials.materials_file {
-        argv.push("--materials".into());
-        argv.push(f.clone().into_os_string());
-    }
-    for m in &args.materials.materials {
-        argv.push(format!("--material={m}").into());
-    }
-    if let Some(v) = t.psf {
-        argv.push(format!("--psf={v}").into());
-    }
-    if let Some(v) = t.smooth {
-        argv.push(format!("--smooth={v}").into());
-    }
-    for (flag, v) in [
-        ("thresholds", value_name(&t.thresholds)),
-        ("subvoxel", value_name(&t.subvoxel)),
-        ("normals", value_name(&t.normals)),
-        ("data-term", value_name(&t.data_term)),
-    ] {
-        if let Some(v) = v {
-            argv.push(format!("--{flag}={v}").into());
-        }
-    }
-    argv.push(format!("--lambda={}", t.lambda).into());
-    argv.push(format!("--max-steps={}", t.max_steps).into());
-    let placeholder = match args.output.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.join("slice-placeholder.ply"),
-        _ => "slice-placeholder.ply".into(),
-    };
-    argv.push("-o".into());
-    argv.push(placeholder.into_os_string());
-    let cli = Cli::try_parse_from(argv).map_err(|e| {
-        let text = e.to_string();
-        anyhow!(
-            "{}",
-            text.lines()
-                .next()
-                .unwrap_or("")
-                .trim_start_matches("error: ")
-        )
-    })?;
-    let Command::Extract(ea) = cli.command else {
-        return Err(anyhow!(
-            "internal: the extract arguments did not parse as extract"
-        ));
-    };
-    let mut cfg = ExtractConfig::from_args(&ea)?;
-    cfg.output = None;
-    cfg.edge_points = None;
-    cfg.labels = None;
-    cfg.open = open_options(&args.input)?;
-    cfg.run = RunConfig::from_args(&args.run)?;
-    Ok(cfg)
+    ExtractConfig::for_phases(
+        &args.input,
+        &args.materials,
+        &args.tuning,
+        RunConfig::from_args(&args.run)?,
+    )
 }
 
 fn check_ply(flag: &str, p: &std::path::Path) -> Result<(), PictureError> {

@@ -59,6 +59,25 @@ pub struct MeshPiece {
     pub quads: Vec<Quad>,
 }
 
+impl MeshPiece {
+    /// A copy of the vertices alone: all that [`Pass::Vertices`] reads.
+    pub fn vertices_only(&self) -> MeshPiece {
+        MeshPiece {
+            vertices: self.vertices.clone(),
+            quads: Vec::new(),
+        }
+    }
+}
+
+/// Which of its two passes over a slab [`merge_slabs`] asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pass {
+    /// Only the pieces' vertices are read; the slab is asked for again.
+    Vertices,
+    /// Vertices and polygons; the slab's last read.
+    Faces,
+}
+
 /// Collects pieces (in any order) and welds them.
 #[derive(Default)]
 pub struct Merger {
@@ -84,23 +103,12 @@ impl Merger {
         };
         let totals = Totals::of(&piece);
         let mut mesh = Mesh::default();
-        let mut whole = Some(piece);
-        let mut calls = 0;
-        merge_slabs(1, totals, frame, &mut mesh, |_| {
-            calls += 1;
-            Ok::<_, MeshError>(if calls == 1 {
-                // The vertex pass needs only the vertices; the face pass takes the piece.
-                let vertices = whole
-                    .as_ref()
-                    .map(|p| p.vertices.clone())
-                    .unwrap_or_default();
-                vec![MeshPiece {
-                    vertices,
-                    quads: Vec::new(),
-                }]
-            } else {
-                vec![whole.take().unwrap_or_default()]
-            })
+        let mut whole = piece;
+        merge_slabs(1, totals, frame, &mut mesh, |_, pass| {
+            Ok::<_, MeshError>(vec![match pass {
+                Pass::Vertices => whole.vertices_only(),
+                Pass::Faces => std::mem::take(&mut whole),
+            }])
         })?;
         Ok(mesh)
     }
@@ -197,9 +205,9 @@ impl SlabVertices {
 }
 
 /// Welds pieces slab by slab into `out` (STYLE.md 7: count → prefix → fill). Slab `s`
-/// holds the pieces of the bricks of the `s`-th layer of bricks in z; `load(s)` gives
-/// them (from memory or from disk) and is called twice per slab, once for the vertices
-/// and once for the faces. Every key of slab `s` is smaller than every key of slab `s + 1`,
+/// holds the pieces of the bricks of the `s`-th layer of bricks in z; `load(s, pass)` gives
+/// them (from memory or from disk) and is called twice per slab, first for
+/// [`Pass::Vertices`] (the quads may be left out), then for [`Pass::Faces`]. Every key of slab `s` is smaller than every key of slab `s + 1`,
 /// and a polygon of slab `s` refers only to vertices of slabs `s − 1` and `s` (the cells
 /// around a grid edge lie at or below it), so two slabs are in memory at a time and the
 /// bytes are those of one merge of everything: vertex `i` is the `i`-th smallest key,
@@ -209,7 +217,7 @@ pub fn merge_slabs<E: From<MeshError>>(
     totals: Totals,
     frame: &Frame,
     out: &mut dyn MeshOut,
-    mut load: impl FnMut(usize) -> Result<Vec<MeshPiece>, E>,
+    mut load: impl FnMut(usize, Pass) -> Result<Vec<MeshPiece>, E>,
 ) -> Result<(), E> {
     if totals.vertices > u32::MAX as u64 {
         return Err(MeshError::TooManyVertices {
@@ -223,7 +231,7 @@ pub fn merge_slabs<E: From<MeshError>>(
     let mut base = 0u64;
     let mut last_key = None;
     for s in 0..slabs {
-        let mut pieces = load(s)?;
+        let mut pieces = load(s, Pass::Vertices)?;
         let v = SlabVertices::of(&mut pieces, base, frame)?;
         if let (Some(k), Some(&first)) = (last_key, v.keys.first())
             && first <= k
@@ -251,7 +259,7 @@ pub fn merge_slabs<E: From<MeshError>>(
     let mut faces = 0u64;
     let mut tris = Vec::with_capacity(6);
     for (s, &base) in bases.iter().enumerate() {
-        let mut pieces = load(s)?;
+        let mut pieces = load(s, Pass::Faces)?;
         let cur = SlabVertices::of(&mut pieces, base, frame)?;
         let mut quads: Vec<Quad> = pieces
             .iter_mut()

@@ -28,7 +28,7 @@ pub mod stl;
 use std::path::PathBuf;
 
 pub use check::{MaterialCheck, MeshCheck, SurfaceCheck, check, check_surface};
-pub use merge::{Merger, MeshOut, MeshPiece, NO_VERTEX, Quad, Totals, merge, merge_slabs};
+pub use merge::{Merger, MeshOut, MeshPiece, NO_VERTEX, Pass, Quad, Totals, merge, merge_slabs};
 pub use obj::write_obj;
 pub use ply::{PlyFormat, PlyStream, PlyWriter, read_ply, write_ply, write_ply_to};
 pub use stl::{stl_paths, write_stl};

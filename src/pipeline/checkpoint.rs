@@ -196,6 +196,12 @@ impl UnitStore {
         self.read_raw(unit).map(|b| self.decode(unit, &b))
     }
 
+    /// Reads and decodes a unit that must exist (a spilled piece): absent is an error too.
+    pub fn load_required<T: DeserializeOwned>(&self, unit: u64) -> Result<T, CheckpointError> {
+        self.load(unit)
+            .unwrap_or_else(|| Err(invalid(&self.path(unit), "missing")))
+    }
+
     pub fn save<T: Serialize>(&self, unit: u64, value: &T) -> Result<(), CheckpointError> {
         write_atomic(&self.path(unit), &encode(&self.stage, unit, value))
     }

@@ -18,7 +18,7 @@
 use crate::config::ExtractConfig;
 use crate::grid::{Brick, BrickGrid, Extent, global_coord};
 use crate::materials::min_contrast;
-use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Quad, Totals, merge_slabs};
+use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Pass, Quad, Totals, merge_slabs};
 use crate::pipeline::job::{JobError, WorkDir};
 use crate::pipeline::{BrickData, Driver, Halt, UnitStore};
 use crate::stage::contour::{self, ContourParams, ContourScratch, ContourStats, LabelBrick};
@@ -346,11 +346,18 @@ pub fn edges_and_labels_in(
                 .message("graphcut: 1 of 1 graphs taken from checkpoints");
             Some(u)
         }
-        Some(Ok(_)) => None,
-        Some(Err(e)) => {
+        Some(r) => {
+            let why = match r {
+                Err(e) => e.to_string(),
+                Ok(u) => format!(
+                    "graphcut unit: {} labelled points, {} kept now",
+                    u.labels.len(),
+                    points.len()
+                ),
+            };
             driver
                 .progress()
-                .message(&format!("checkpoint {e}; redoing that unit"));
+                .message(&format!("checkpoint {why}; redoing that unit"));
             None
         }
         None => None,
@@ -600,7 +607,7 @@ pub fn mesh_edges_in(
             let core = b.core;
             let lext = contour::label_extent(&core).intersect(&grid.volume);
             let labels = regions::final_labels(&grid, &regions, &resolved, &lext);
-            let core_final = regions::final_labels(&grid, &regions, &resolved, &core);
+            let core_final: Vec<u8> = core.points().map(|p| labels[lext.offset_of(p)]).collect();
             let fext = contour::field_extent(&core, dims);
             let field =
                 LazyImplicit::new(oriented_points(res, &fext.pad_by(reach)), &fext, &iparams);
@@ -646,7 +653,8 @@ pub struct PieceStore<'a> {
 
 enum Slot {
     Memory(MeshPiece),
-    Disk(u64),
+    /// Spilled: unit `.1` of the store.
+    Disk(UnitStore, u64),
 }
 
 fn piece_bytes(p: &MeshPiece) -> u64 {
@@ -674,14 +682,13 @@ impl<'a> PieceStore<'a> {
         let bytes = piece_bytes(&piece);
         let slot = match self.work {
             Some(w) if self.in_memory + bytes > self.budget => {
-                if self.spill.is_none() {
-                    self.spill = Some(w.spill("pieces")?);
-                }
-                if let Some(s) = &self.spill {
-                    s.save(index, &piece).map_err(Halt::from)?;
-                }
+                let store = match &self.spill {
+                    Some(s) => s.clone(),
+                    None => self.spill.insert(w.spill("pieces")?).clone(),
+                };
+                store.save(index, &piece).map_err(Halt::from)?;
                 self.spilled += 1;
-                Slot::Disk(index)
+                Slot::Disk(store, index)
             }
             _ => {
                 self.in_memory += bytes;
@@ -700,36 +707,19 @@ impl<'a> PieceStore<'a> {
         progress: &crate::pipeline::Progress,
     ) -> Result<(), ExtractError> {
         let stage = progress.stage("merge", 2 * self.slabs.len() as u64, "slab passes");
-        let mut calls = vec![0u8; self.slabs.len()];
-        let spill = self.spill.take();
         let slabs = &mut self.slabs;
-        merge_slabs(slabs.len(), self.totals, frame, out, |s| {
-            calls[s] += 1;
+        merge_slabs(slabs.len(), self.totals, frame, out, |s, pass| {
             stage.inc(1);
-            let first = calls[s] == 1;
-            let mut pieces = Vec::with_capacity(slabs[s].len());
-            for slot in slabs[s].iter_mut() {
-                pieces.push(match slot {
-                    // The vertex pass needs only the vertices; the face pass takes the piece.
-                    Slot::Memory(p) if first => MeshPiece {
-                        vertices: p.vertices.clone(),
-                        quads: Vec::new(),
-                    },
-                    Slot::Memory(p) => std::mem::take(p),
-                    Slot::Disk(i) => match spill.as_ref().and_then(|st| st.load(*i)) {
-                        Some(Ok(p)) => p,
-                        Some(Err(e)) => return Err(ExtractError::Halt(Halt::Checkpoint(e))),
-                        None => {
-                            return Err(ExtractError::Mesh(MeshError::Count {
-                                what: "spilled pieces",
-                                expected: 1,
-                                found: 0,
-                            }));
-                        }
-                    },
-                });
-            }
-            Ok(pieces)
+            slabs[s]
+                .iter_mut()
+                .map(|slot| match (slot, pass) {
+                    (Slot::Memory(p), Pass::Vertices) => Ok(p.vertices_only()),
+                    (Slot::Memory(p), Pass::Faces) => Ok(std::mem::take(p)),
+                    (Slot::Disk(store, i), _) => store
+                        .load_required(*i)
+                        .map_err(|e| ExtractError::Halt(Halt::Checkpoint(e))),
+                })
+                .collect()
         })?;
         stage.finish();
         Ok(())

@@ -44,22 +44,27 @@ pub struct Fingerprint {
 impl Fingerprint {
     /// Hashes `data` (the volume's voxel bytes, mapped) in parallel chunks on `pool`.
     pub fn of(info: &VolumeInfo, data: &[u8], pool: &rayon::ThreadPool) -> Fingerprint {
-        const CHUNK: usize = 64 << 20;
-        let sums: Vec<u8> = pool.install(|| {
-            data.par_chunks(CHUNK)
-                .map(|c| xxh3_64(c).to_le_bytes())
-                .collect::<Vec<_>>()
-                .concat()
-        });
         Fingerprint {
             dims: info.dims,
             dtype: info.dtype.name().to_string(),
             spacing: info.spacing,
             origin: info.origin,
             bytes: data.len() as u64,
-            xxh3: format!("{:016x}", xxh3_64(&sums)),
+            xxh3: format!("{:016x}", chunked_hash(data, 64 << 20, pool)),
         }
     }
+}
+
+/// xxh3-64 over the xxh3-64 of each `chunk` bytes of `data`, in order, the chunks hashed
+/// in parallel on `pool`.
+fn chunked_hash(data: &[u8], chunk: usize, pool: &rayon::ThreadPool) -> u64 {
+    let sums: Vec<u8> = pool.install(|| {
+        data.par_chunks(chunk)
+            .map(|c| xxh3_64(c).to_le_bytes())
+            .collect::<Vec<_>>()
+            .concat()
+    });
+    xxh3_64(&sums)
 }
 
 /// Which job a work folder holds.
@@ -296,24 +301,37 @@ mod tests {
 
     #[test]
     fn the_fingerprint_sees_one_changed_byte_and_not_the_thread_count() {
+        let mut data: Vec<u8> = (0..300_000u32).map(|i| (i * 7 % 251) as u8).collect();
+        let p1 = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let p3 = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap();
+        // Small chunks, so that the threads really split the data.
+        let a = chunked_hash(&data, 4096, &p1);
+        assert_eq!(a, chunked_hash(&data, 4096, &p3));
+        assert_ne!(
+            a,
+            chunked_hash(&data, 8192, &p1),
+            "the chunking is part of the hash"
+        );
+        data[123_456] ^= 1;
+        assert_ne!(a, chunked_hash(&data, 4096, &p3));
+        // The fingerprint is this hash with the volume's header values.
         let info = VolumeInfo {
             dims: [1000, 100, 3],
             dtype: crate::volume::DType::U8,
             spacing: [1.0; 3],
             origin: [0.0; 3],
         };
-        let mut data: Vec<u8> = (0..300_000u32).map(|i| (i * 7 % 251) as u8).collect();
-        let p1 = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
-        let p2 = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        let a = Fingerprint::of(&info, &data, &p1);
-        assert_eq!(a, Fingerprint::of(&info, &data, &p2));
-        data[123_456] ^= 1;
-        assert_ne!(a.xxh3, Fingerprint::of(&info, &data, &p1).xxh3);
+        let f = Fingerprint::of(&info, &data, &p3);
+        assert_eq!(
+            f.xxh3,
+            format!("{:016x}", chunked_hash(&data, 64 << 20, &p1))
+        );
+        assert_eq!((f.bytes, f.dtype.as_str()), (300_000, "u8"));
     }
 }
