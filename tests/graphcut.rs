@@ -58,6 +58,7 @@ fn score(
     let (mut n, mut wrong_data, mut wrong_cut) = (0, 0, 0);
     let mut costs = Vec::new();
     for (o, l) in r.offsets.iter().zip(&r.labels) {
+        let o = o.map(|q| q.unpack());
         for side in 0..2 {
             let q = &o[side];
             let truth = case.scene.material_at(q.pos);
@@ -163,4 +164,117 @@ fn labels_do_not_depend_on_bricks_or_threads() {
             );
         }
     }
+}
+
+/// The graph-cut runs over fixed cut blocks of 128³ voxels (`stage::cut`). On a volume of
+/// 3 × 2 × 1 blocks it is compared with the exact α-expansion of the whole graph, built
+/// here from the points by `graph::build` as the paper describes it; and the labels must
+/// not change when the points, offset-points and candidates go to scratch files.
+#[test]
+fn blocked_graph_cut_against_the_whole_graph_and_spilled_arrays() {
+    use ctmesh::maxflow::{PottsProblem, solve};
+    use ctmesh::stage::energy::smoothness;
+    use ctmesh::stage::graph::{Neighbours, build};
+
+    let case = phantom("part", Some([300, 150, 40]), None, Some(0.03));
+    let (cfg, r) = run(&case, &["--threads", "2", "--brick", "64"]);
+    assert_eq!(r.report.cut_blocks, 6);
+    let dims = r.grid.volume.shape();
+    let k = cfg.materials.len();
+    let p = EnergyParams {
+        data_term: cfg.data_term,
+        t_g: ctmesh::materials::min_contrast(&cfg.materials) / 2.0,
+        lambda: cfg.lambda,
+        blur: r.report.data_blur,
+        spacing: [1.0; 3],
+    };
+    let voxels: Vec<u64> = r.points.iter().map(|e| e.index).collect();
+    let normals: Vec<[f64; 3]> = r.points.iter().map(|e| e.n.map(f64::from)).collect();
+    let positions: Vec<[f64; 3]> = r.points.iter().map(|e| e.p).collect();
+    let which = Neighbours::AlongSurface {
+        positions: &positions,
+        spacing: [1.0; 3],
+    };
+    let offs: Vec<_> = r.offsets.iter().map(|o| o.map(|q| q.unpack())).collect();
+    let node = |n: u32| &offs[(n / 2) as usize][(n % 2) as usize];
+    let edges: Vec<(u32, u32, f32)> = build(dims, &voxels, &normals, which)
+        .into_iter()
+        .map(|(a, b)| (a, b, smoothness(node(a), node(b), &p)))
+        .collect();
+    assert_eq!(
+        edges.len() as u64,
+        r.report.graph_edges,
+        "every edge counted once"
+    );
+    let mut unary = Vec::new();
+    for q in offs.iter().flatten() {
+        data_costs(q, &cfg.materials, &p, &mut unary);
+    }
+    let problem = PottsProblem::new(k, unary, edges).unwrap();
+    let whole = solve(&problem);
+    let ours: Vec<u32> = r.labels.iter().flatten().map(|&l| l as u32).collect();
+    let e_ours = problem.energy(&ours).unwrap() as f64;
+    let e_start = problem.energy(&problem.argmin_labels()).unwrap() as f64;
+    let e_whole = whole.energy as f64;
+    let differ = ours
+        .iter()
+        .zip(&whole.labels)
+        .filter(|(a, b)| a != b)
+        .count();
+    let changed = r.report.changed_by_graphcut;
+    eprintln!(
+        "blocked graph-cut: {} nodes, energy {e_start:.6e} → {e_ours:.6e} (whole graph {e_whole:.6e}, ratio {:.7}); {changed} labels changed, {differ} differ from the whole graph's; {} sweeps, {} block solves",
+        ours.len(),
+        e_ours / e_whole,
+        r.report.sweeps,
+        r.report.block_solves
+    );
+    assert!(
+        (e_ours - r.report.energy_final).abs() <= 1e-5 * e_ours,
+        "reported energy {} against {e_ours}",
+        r.report.energy_final
+    );
+    assert!(
+        changed > 50,
+        "the graph-cut should have work to do: {changed}"
+    );
+    assert!(e_ours < e_start);
+    assert!(
+        e_ours <= e_whole * (1.0 + 1e-4),
+        "blocked {e_ours} against the whole graph's {e_whole}"
+    );
+    assert!(
+        (differ as f64) < 0.05 * changed as f64,
+        "{differ} labels differ from the whole graph's ({changed} changed by the cut)"
+    );
+
+    // The same job with every global array in scratch files, on one thread.
+    let mut small = cfg.clone();
+    small.run.memory_limit = 64;
+    let vol = ctmesh::volume::open(&small.input, &small.open).unwrap();
+    let work = ctmesh::pipeline::job::WorkDir::temporary().unwrap();
+    let driver = Driver::new(1, Progress::quiet()).unwrap();
+    let s =
+        ctmesh::pipeline::extract::edges_and_labels_in(&small, &vol, &driver, Some(&work)).unwrap();
+    assert!(s.points.is_mapped() && s.offsets.is_mapped());
+    assert!(
+        std::fs::read_dir(work.root().join("candidates"))
+            .unwrap()
+            .count()
+            > 10,
+        "the candidates went to the work folder"
+    );
+    assert_eq!(s.labels, r.labels);
+    assert!(
+        s.points
+            .iter()
+            .zip(&r.points)
+            .all(|(a, b)| a.index == b.index && a.p.map(f64::to_bits) == b.p.map(f64::to_bits))
+    );
+    // Bit for bit (`==` would fail on the NaN a field may hold).
+    let bits = |o: &ctmesh::stage::offsets::PackedOffset| format!("{:?}", o.unpack());
+    let differ = (0..r.offsets.len())
+        .filter(|&i| (0..2).any(|j| bits(&s.offsets[i][j]) != bits(&r.offsets[i][j])))
+        .count();
+    assert_eq!(differ, 0, "offset-points differ");
 }

@@ -82,7 +82,7 @@ fn run_job(
                 );
             }
             driver.progress().message(&format!(
-                "edges: blur {} ({}), thresholds {:.4} / {:.4}, {} candidates, {} kept; offsets: {} capped of {}; graph: {} edges, {} components, {} rounds, {} labels changed by the graph-cut",
+                "edges: blur {} ({}), thresholds {:.4} / {:.4}, {} candidates, {} kept; offsets: {} capped of {}; graph: {} edges, {} components, {} rounds, {} labels changed by the graph-cut (energy {:.6e} to {:.6e}; {} cut blocks, {} sweeps, {} block solves)",
                 r.report.sigma_voxels.map_or("-".to_string(), |s| format!("{s:.3} voxels")),
                 r.report.sigma_source,
                 r.report.t_high,
@@ -95,6 +95,11 @@ fn run_job(
                 r.report.components,
                 r.report.max_rounds,
                 r.report.changed_by_graphcut,
+                r.report.energy_initial,
+                r.report.energy_final,
+                r.report.cut_blocks,
+                r.report.sweeps,
+                r.report.block_solves,
             ));
             if cfg.output.is_some() || cfg.labels.is_some() {
                 let mut labels = label_writer(cfg, vol)?;

@@ -353,6 +353,35 @@ pub fn solve_all_with<T: Capacity>(
     assemble(problem, &comps, results)
 }
 
+/// As [`solve`], but every component's α-expansion starts from `initial` (one label per
+/// node) instead of the argmin of the unaries; isolated nodes still take their argmin.
+/// A block of a larger problem solved with its neighbours' labels fixed (folded into
+/// its unaries) starts from its current labels, so re-solving never raises the energy.
+pub fn solve_from<T: Capacity>(
+    problem: &PottsProblem<T>,
+    initial: &[u32],
+) -> Result<Solution<T>, MaxflowError> {
+    if initial.len() != problem.n_nodes()
+        || initial.iter().any(|&l| l as usize >= problem.n_labels())
+    {
+        return Err(MaxflowError::InitialLabels {
+            len: initial.len(),
+            n_nodes: problem.n_nodes(),
+            n_labels: problem.n_labels(),
+        });
+    }
+    let options = ExpansionOptions::default();
+    let comps = components(problem);
+    let results: Vec<ExpansionResult<T>> = comps
+        .iter()
+        .map(|c| {
+            let start: Vec<u32> = c.nodes.iter().map(|&v| initial[v as usize]).collect();
+            run_component_from(problem, c, &options, Some(start))
+        })
+        .collect();
+    Ok(assemble(problem, &comps, results))
+}
+
 fn assemble<T: Capacity>(
     problem: &PottsProblem<T>,
     comps: &[Component],
@@ -424,7 +453,21 @@ fn run_component<T: Capacity>(
     comp: &Component,
     options: &ExpansionOptions,
 ) -> ExpansionResult<T> {
+    run_component_from(problem, comp, options, None)
+}
+
+/// [`run_component`] from the given local labels (the argmin when `None`).
+fn run_component_from<T: Capacity>(
+    problem: &PottsProblem<T>,
+    comp: &Component,
+    options: &ExpansionOptions,
+    start: Option<Vec<u32>>,
+) -> ExpansionResult<T> {
     let mut ex = Expander::new(problem, comp);
+    if let Some(start) = start {
+        debug_assert_eq!(start.len(), ex.labels.len());
+        ex.labels = start;
+    }
     ex.warm = options.warm_starts;
     let n_labels = problem.n_labels();
     let initial_energy = ex.energy();

@@ -28,7 +28,7 @@ pub use components::{Component, LocalEdge, components};
 pub use expansion::{
     ExpansionOptions, ExpansionResult, ExpansionStats, MAX_ROUNDS, PottsProblem, Solution,
     SolveStats, expand, expand_with, solve, solve_all, solve_all_with, solve_component,
-    solve_component_with, solve_with,
+    solve_component_with, solve_from, solve_with,
 };
 
 /// Largest node count a [`Graph`] accepts: node ids are `u32` and the top values are
@@ -50,6 +50,12 @@ pub enum MaxflowError {
     EdgeOutOfRange { edge: usize, n_edges: usize },
     #[error("self-loop at node {node}: an edge must join two different nodes")]
     SelfLoop { node: usize },
+    #[error("{len} initial labels for {n_nodes} nodes, or a label of {n_labels} or more")]
+    InitialLabels {
+        len: usize,
+        n_nodes: usize,
+        n_labels: usize,
+    },
     #[error("a Potts problem needs at least one label, got n_labels = 0")]
     NoLabels,
     #[error("n_labels = {n_labels} does not fit 32-bit labels")]

@@ -20,23 +20,25 @@ use crate::grid::{Brick, BrickGrid, Extent, global_coord};
 use crate::materials::min_contrast;
 use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Pass, Quad, Totals, merge_slabs};
 use crate::pipeline::job::{JobError, WorkDir};
+use crate::pipeline::spill::Spill;
 use crate::pipeline::{BrickData, Driver, Halt, UnitStore};
 use crate::stage::contour::{self, ContourParams, ContourScratch, ContourStats, LabelBrick};
+use crate::stage::cut;
 use crate::stage::edges::EdgePoint;
 use crate::stage::edges::sigma::GradientHistogram;
 use crate::stage::edges::{
     self, BlurSample, BrickEdges, EdgeParams, EdgeScratch, Prune, Thresholds,
 };
 use crate::stage::energy::{self, DataBlur, DataTerm, EnergyParams};
-use crate::stage::graph;
 use crate::stage::hysteresis;
 use crate::stage::implicit::{self, ImplicitParams, LazyImplicit, OrientedPoint};
 use crate::stage::iso::{self, IsoField};
-use crate::stage::offsets::{self, EdgeInput, OffsetParams, OffsetPoint, Stop};
+use crate::stage::offsets::{self, EdgeInput, OffsetParams, PackedOffset, Stop};
 use crate::stage::regions::{self, RegionBrick};
 use crate::volume::Volume;
 use crate::volume::VolumeInfo;
 use crate::volume::writer::NrrdBrickWriter;
+use rayon::prelude::*;
 
 /// Errors of the extract phases.
 #[derive(Debug, thiserror::Error)]
@@ -57,12 +59,13 @@ pub enum ExtractError {
     Halt(#[from] Halt),
     #[error(transparent)]
     Job(#[from] JobError),
+    #[error("work folder: {0}")]
+    Spill(String),
 }
 
-/// Peak bytes per kept edge-point of the global structures of phases 1–2 (points,
-/// offset-points, graph, energy, α-expansion), measured on the `part` phantom (881 MB of
-/// anonymous memory at the graph-cut for 1.87 M edge-points).
-pub const GRAPH_BYTES_PER_POINT: u64 = 470;
+/// Bytes per kept edge-point of the arrays that may go to scratch files: the point (56)
+/// and its two packed offset-points (112).
+pub const SPILL_BYTES_PER_POINT: u64 = 56 + 112;
 
 /// The checkpoint units of `stage` when the job keeps them.
 fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, ExtractError> {
@@ -84,6 +87,9 @@ struct GraphcutUnit {
     energy_initial: f64,
     energy_final: f64,
     changed_by_graphcut: u64,
+    cut_blocks: u64,
+    sweeps: u64,
+    block_solves: u64,
 }
 
 /// What the edge phases found, with the figures a user wants to see.
@@ -113,6 +119,10 @@ pub struct EdgeReport {
     pub energy_final: f64,
     /// Offset-points whose label differs from the data term's own choice.
     pub changed_by_graphcut: u64,
+    /// Cut blocks, sweeps over them, and block solves of the graph-cut ([`cut`]).
+    pub cut_blocks: u64,
+    pub sweeps: u64,
+    pub block_solves: u64,
 }
 
 /// The kept edge-points in global voxel-index order — an order no brick size or thread
@@ -120,10 +130,11 @@ pub struct EdgeReport {
 /// are fixed — with their offset-points and the labels of those (`[+n side, −n side]`).
 pub struct EdgeResult {
     pub grid: BrickGrid,
-    pub points: Vec<EdgePoint>,
+    pub points: Spill<EdgePoint>,
     /// Per brick of `grid`: the positions in `points` of the points of its core.
     pub by_brick: Vec<Vec<u32>>,
-    pub offsets: Vec<[OffsetPoint; 2]>,
+    /// Per point, its two offset-points (`[+n side, −n side]`, see [`PackedOffset::unpack`]).
+    pub offsets: Spill<[PackedOffset; 2]>,
     pub labels: Vec<[u8; 2]>,
     pub report: EdgeReport,
 }
@@ -222,12 +233,20 @@ pub fn edges_and_labels_in(
     // dropped inside each brick already.
     params.blur_every = 0;
     params.prune = Some(Prune { t_low, t_high });
-    let mut bricks: Vec<BrickEdges> = Vec::with_capacity(grid.len() as usize);
+    // The candidates of each brick wait for the hysteresis in memory while they fit an
+    // eighth of the memory limit, and in the work folder beyond it (in the job's own
+    // checkpoint where there is one); only their components and seams stay in memory.
+    let edge_units = units(work, "edges")?;
+    let share = cfg.run.memory_limit / 8;
+    let mut held: Vec<Held<BrickEdges>> = Vec::with_capacity(grid.len() as usize);
+    let (mut locals, mut seams) = (Vec::new(), Vec::new());
+    let mut in_memory = 0u64;
+    let mut spill: Option<UnitStore> = None;
     driver.map_bricks_saved(
         "edges",
         volume,
         &grid,
-        units(work, "edges")?.as_ref(),
+        edge_units.as_ref(),
         |b: &BrickData, scratch: &mut EdgeScratch| {
             edges::detect(
                 &b.values,
@@ -239,43 +258,95 @@ pub fn edges_and_labels_in(
             )
             .map_err(ExtractError::from)
         },
-        |_, e| {
-            bricks.push(e);
+        |brick, e| {
+            report.candidates += e.points.len() as u64;
+            let (l, seam) = hysteresis::local_components(&e, t_low, t_high);
+            locals.push(l);
+            seams.push(seam);
+            let bytes = (e.points.len() * std::mem::size_of::<EdgePoint>()) as u64;
+            held.push(match work {
+                Some(w) if in_memory + bytes > share => {
+                    let store = match (&edge_units, &spill) {
+                        (Some(s), _) => s.clone(),
+                        (None, Some(s)) => {
+                            s.save(brick.index, &e).map_err(Halt::from)?;
+                            s.clone()
+                        }
+                        (None, None) => {
+                            let s = spill.insert(w.spill("candidates")?);
+                            s.save(brick.index, &e).map_err(Halt::from)?;
+                            s.clone()
+                        }
+                    };
+                    Held::Disk(store, brick.index)
+                }
+                _ => {
+                    in_memory += bytes;
+                    Held::Memory(e)
+                }
+            });
             Ok(())
         },
     )?;
-    report.candidates = bricks.iter().map(|b| b.points.len() as u64).sum();
 
     // Global: hysteresis across bricks.
-    let (locals, seams): (Vec<_>, Vec<_>) = bricks
-        .iter()
-        .map(|b| hysteresis::local_components(b, t_low, t_high))
-        .unzip();
     let resolved = hysteresis::resolve(&grid, &seams)?;
     drop(seams);
-    let mut points: Vec<EdgePoint> = bricks
+    let kept: Vec<Vec<bool>> = locals
         .iter()
-        .zip(&locals)
         .zip(&resolved)
-        .flat_map(|((b, l), r)| hysteresis::keep(b, l, r))
+        .map(|(l, r)| l.kept_points(r))
         .collect();
-    drop((bricks, locals, resolved));
-    points.sort_unstable_by_key(|e| e.index);
+    drop((locals, resolved));
+    report.kept = kept.iter().flatten().filter(|&&k| k).count() as u64;
+    // The points and offset-points are global arrays of fixed-size records: in memory when
+    // they fit an eighth of the memory limit, else in mapped scratch files of the work
+    // folder (file-backed pages the kernel can write back and drop).
+    let spill_dir = match work {
+        Some(w) if report.kept * SPILL_BYTES_PER_POINT > share => Some(w.scratch()),
+        _ => None,
+    };
+    let spill_err = |e: std::io::Error| {
+        ExtractError::Spill(format!(
+            "cannot make a scratch array in {}: {e}",
+            spill_dir
+                .as_deref()
+                .unwrap_or(std::path::Path::new("."))
+                .display()
+        ))
+    };
+    if spill_dir.is_some() {
+        driver.progress().message(&format!(
+            "the {} edge-points and their offset-points ({:.1} GiB) go to scratch files of the work folder",
+            report.kept,
+            (report.kept * SPILL_BYTES_PER_POINT) as f64 / (1u64 << 30) as f64
+        ));
+    }
+    // Sorted by global voxel index one slab of bricks at a time: every point of a slab
+    // comes after every point of the slabs below it.
+    let mut points: Spill<EdgePoint> =
+        Spill::new(spill_dir.as_deref(), "points", report.kept as usize).map_err(spill_err)?;
+    let per_slab = (grid.counts[0] * grid.counts[1]) as usize;
+    let mut at = 0usize;
+    for (slab_bricks, slab_kept) in held.chunks_mut(per_slab).zip(kept.chunks(per_slab)) {
+        let mut slab: Vec<EdgePoint> = Vec::new();
+        for (h, k) in slab_bricks.iter_mut().zip(slab_kept) {
+            let b = h.take()?;
+            slab.extend(
+                b.points
+                    .iter()
+                    .zip(k)
+                    .filter_map(|(p, &keep)| keep.then_some(*p)),
+            );
+        }
+        slab.sort_unstable_by_key(|e| e.index);
+        points[at..at + slab.len()].copy_from_slice(&slab);
+        at += slab.len();
+    }
+    drop((held, kept));
     let mut by_brick: Vec<Vec<u32>> = vec![Vec::new(); grid.len() as usize];
     for (k, e) in points.iter().enumerate() {
         by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
-    }
-    report.kept = points.len() as u64;
-    // The edge-point graph is a global structure held in memory (it is not spilled): say so
-    // when it will not fit the memory limit's share for global structures.
-    let graph_bytes = report.kept * GRAPH_BYTES_PER_POINT;
-    if graph_bytes > cfg.run.memory_limit - cfg.run.brick_budget() {
-        driver.progress().message(&format!(
-            "warning: the edge-point graph ({} points, about {:.1} GiB) exceeds the memory limit's share for global structures ({:.1} GiB); it is held in memory",
-            report.kept,
-            graph_bytes as f64 / (1u64 << 30) as f64,
-            (cfg.run.memory_limit - cfg.run.brick_budget()) as f64 / (1u64 << 30) as f64
-        ));
     }
 
     // Phase 2: offset-points, read from the unsmoothed data, whose blur is the field's
@@ -291,7 +362,10 @@ pub fn edges_and_labels_in(
         noise: report.noise_scale * std::f64::consts::SQRT_2 * d,
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
-    let mut offs: Vec<Option<[OffsetPoint; 2]>> = vec![None; points.len()];
+    let mut offs: Spill<[PackedOffset; 2]> =
+        Spill::new(spill_dir.as_deref(), "offsets", points.len()).map_err(spill_err)?;
+    // The blur votes of the thin-part score (sorted before use, so their order is free).
+    let mut votes: Vec<f64> = Vec::new();
     driver.map_bricks_saved(
         "offsets",
         volume,
@@ -317,27 +391,26 @@ pub fn edges_and_labels_in(
             ))
         },
         |brick, o| {
-            for (&k, q) in by_brick[brick.index as usize].iter().zip(o) {
-                offs[k as usize] = Some(q);
+            if raw_sigma.is_some() && cfg.psf.is_none() {
+                energy::votes(&o, &cfg.materials, &mut votes);
+            }
+            for (&k, q) in by_brick[brick.index as usize].iter().zip(&o) {
+                offs[k as usize] = q.map(|p| PackedOffset::pack(&p));
+                for p in q {
+                    match p.stop {
+                        Stop::Flat => report.stops_flat += 1,
+                        Stop::Reversed => report.stops_reversed += 1,
+                        Stop::Stationary => report.stops_stationary += 1,
+                        Stop::Capped => report.stops_capped += 1,
+                    }
+                }
             }
             Ok(())
         },
     )?;
-    let offs: Vec<[OffsetPoint; 2]> = offs
-        .into_iter()
-        .map(|o| o.expect("every kept point lies in one core"))
-        .collect();
-    for q in offs.iter().flatten() {
-        match q.stop {
-            Stop::Flat => report.stops_flat += 1,
-            Stop::Reversed => report.stops_reversed += 1,
-            Stop::Stationary => report.stops_stationary += 1,
-            Stop::Capped => report.stops_capped += 1,
-        }
-    }
     report.offset_points = 2 * report.kept;
 
-    // Global: the graph, the energy, α-expansion — one unit of work.
+    // Global: the energy and α-expansion over the cut blocks — one unit of work.
     let store = units(work, "graphcut")?;
     let saved = match store.as_ref().and_then(|s| s.load::<GraphcutUnit>(0)) {
         Some(Ok(u)) if u.labels.len() == points.len() => {
@@ -368,7 +441,7 @@ pub fn edges_and_labels_in(
             if crate::pipeline::interrupted() {
                 return Err(Halt::Interrupted.into());
             }
-            let u = graphcut(cfg, &info, driver, &points, &offs, raw_sigma)?;
+            let u = graphcut(cfg, &info, driver, &points, &offs, votes, raw_sigma)?;
             if let Some(s) = &store {
                 s.save(0, &u).map_err(Halt::from)?;
             }
@@ -383,6 +456,9 @@ pub fn edges_and_labels_in(
     report.energy_initial = unit.energy_initial;
     report.energy_final = unit.energy_final;
     report.changed_by_graphcut = unit.changed_by_graphcut;
+    report.cut_blocks = unit.cut_blocks;
+    report.sweeps = unit.sweeps;
+    report.block_solves = unit.block_solves;
     let labels = unit.labels;
     Ok(EdgeResult {
         grid,
@@ -394,79 +470,141 @@ pub fn edges_and_labels_in(
     })
 }
 
-/// The edge-point graph, its energy and α-expansion per connected component (METHOD.md
-/// Step 2); the labels of the offset-points `[+n side, −n side]`.
+/// METHOD.md Step 2's energy and its minimisation by α-expansion over the cut blocks
+/// ([`cut`]); the labels of the offset-points `[+n side, −n side]`.
 fn graphcut(
     cfg: &ExtractConfig,
     info: &VolumeInfo,
     driver: &Driver,
     points: &[EdgePoint],
-    offs: &[[OffsetPoint; 2]],
+    offs: &[[PackedOffset; 2]],
+    votes: Vec<f64>,
     raw_sigma: Option<f64>,
 ) -> Result<GraphcutUnit, ExtractError> {
     let d = EdgeParams::new(info.dims, info.spacing).d();
-    let voxels: Vec<u64> = points.iter().map(|e| e.index).collect();
-    let normals: Vec<[f64; 3]> = points.iter().map(|e| e.n.map(f64::from)).collect();
-    let positions: Vec<[f64; 3]> = points.iter().map(|e| e.p).collect();
-    let which = match cfg.data_term {
-        DataTerm::Paper => graph::Neighbours::All,
-        DataTerm::Robust => graph::Neighbours::AlongSurface {
-            positions: &positions,
-            spacing: info.spacing,
-        },
-    };
-    let pairs = graph::build(info.dims, &voxels, &normals, which);
-    drop((voxels, normals, positions));
+    let k = cfg.materials.len();
     let eparams = EnergyParams {
         data_term: cfg.data_term,
         t_g: min_contrast(&cfg.materials) / (2.0 * d),
         lambda: cfg.lambda,
         blur: raw_sigma.map(|s| match cfg.psf {
             Some(_) => DataBlur::given(s),
-            None => energy::data_blur(offs, &cfg.materials, s),
+            None => energy::data_blur_of_votes(votes, s),
         }),
         spacing: info.spacing,
     };
     let data_blur = eparams.blur;
-    let node = |k: u32| &offs[(k / 2) as usize][(k % 2) as usize];
-    let mut unary = Vec::with_capacity(offs.len() * 2 * cfg.materials.len());
-    for o in offs {
-        for q in o.iter() {
-            energy::data_costs(q, &cfg.materials, &eparams, &mut unary);
+    let input = cut::CutInput {
+        dims: info.dims,
+        spacing: info.spacing,
+        points,
+        offsets: offs,
+        materials: &cfg.materials,
+        energy: eparams,
+        along_surface: cfg.data_term == DataTerm::Robust,
+    };
+    let pool = driver.pool();
+    // The start: every offset-point's own choice by the data term.
+    let initial: Vec<[u8; 2]> = pool.install(|| {
+        offs.par_chunks(1 << 16)
+            .flat_map_iter(|c| {
+                let mut costs = Vec::with_capacity(k);
+                c.iter()
+                    .map(|q| cut::argmin_labels(q, &input, &mut costs))
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    });
+    let blocks = cut::blocks(info.dims);
+    let rows = cut::RowIndex::new(points, info.dims);
+    let all: Vec<crate::grid::Brick> = blocks.bricks().collect();
+    let mut labels = initial.clone();
+    let mut dirty = vec![true; all.len()];
+    let mut block_components = vec![0u64; all.len()];
+    let (mut sweeps, mut block_solves, mut moves, mut max_rounds) = (0u64, 0u64, 0u64, 0u64);
+    let mut stage = Some(
+        driver
+            .progress()
+            .stage("graphcut", all.len() as u64, "blocks"),
+    );
+    while dirty.iter().any(|&x| x) && (sweeps as usize) < cut::MAX_SWEEPS {
+        sweeps += 1;
+        for colour in 0..8 {
+            if crate::pipeline::interrupted() {
+                return Err(Halt::Interrupted.into());
+            }
+            let todo: Vec<usize> = (0..all.len())
+                .filter(|&b| dirty[b] && cut::colour(&all[b]) == colour)
+                .collect();
+            let solved: Vec<(cut::BlockGraph, cut::BlockSolution)> = pool.install(|| {
+                todo.par_iter()
+                    .with_max_len(1)
+                    .map(|&b| {
+                        let g = cut::block_graph(&input, &rows, &all[b]);
+                        let s = cut::solve_block(&g, k, &labels)?;
+                        if let Some(st) = &stage {
+                            st.inc(1);
+                        }
+                        Ok((g, s))
+                    })
+                    .collect::<Result<_, crate::maxflow::MaxflowError>>()
+            })?;
+            for (&b, (g, s)) in todo.iter().zip(solved) {
+                dirty[b] = false;
+                block_solves += 1;
+                moves += s.moves;
+                max_rounds = max_rounds.max(s.rounds);
+                block_components[b] = s.components;
+                if s.changed {
+                    // Only the blocks whose ring holds a changed point see a change.
+                    for (&p, l) in g.own.iter().zip(&s.labels) {
+                        if labels[p as usize] != *l {
+                            labels[p as usize] = *l;
+                            let v = global_coord(info.dims, points[p as usize].index);
+                            for n in cut::blocks_touching(&blocks, v) {
+                                if n != b as u64 {
+                                    dirty[n as usize] = true;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
         }
     }
-    let weighted: Vec<(u32, u32, f32)> = pairs
-        .iter()
-        .map(|&(a, b)| (a, b, energy::smoothness(node(a), node(b), &eparams)))
-        .collect();
-    let graph_edges = weighted.len() as u64;
-    drop(pairs);
-    let problem = crate::maxflow::PottsProblem::new(cfg.materials.len(), unary, weighted)?;
-    let initial = problem.argmin_labels();
-    let stage = driver.progress().stage("graphcut", 1, "graphs");
-    let solution = crate::maxflow::solve_all(&problem, driver.pool());
-    stage.finish();
+    // The energy before and after, each edge counted by one block.
+    let sums: Vec<(f64, f64, u64)> = pool.install(|| {
+        all.par_iter()
+            .with_max_len(1)
+            .map(|b| {
+                let g = cut::block_graph(&input, &rows, b);
+                let (e0, n) = cut::block_energy(&g, k, &initial);
+                let (e1, _) = cut::block_energy(&g, k, &labels);
+                (e0, e1, n)
+            })
+            .collect()
+    });
+    if let Some(st) = stage.take() {
+        st.finish();
+    }
     let changed_by_graphcut = initial
         .iter()
-        .zip(&solution.labels)
-        .filter(|(a, b)| a != b)
-        .count() as u64;
-
-    let labels: Vec<[u8; 2]> = solution
-        .labels
-        .chunks_exact(2)
-        .map(|l| [l[0] as u8, l[1] as u8])
-        .collect();
+        .zip(&labels)
+        .map(|(a, b)| (a[0] != b[0]) as u64 + (a[1] != b[1]) as u64)
+        .sum();
     Ok(GraphcutUnit {
         labels,
         data_blur,
-        graph_edges,
-        components: solution.stats.components.len() as u64,
-        max_rounds: solution.stats.max_rounds() as u64,
-        moves: solution.stats.total_moves() as u64,
-        energy_initial: problem.energy(&initial).map(f64::from).unwrap_or(f64::NAN),
-        energy_final: solution.energy as f64,
+        graph_edges: sums.iter().map(|s| s.2).sum(),
+        components: block_components.iter().sum(),
+        max_rounds,
+        moves,
+        energy_initial: sums.iter().map(|s| s.0).sum(),
+        energy_final: sums.iter().map(|s| s.1).sum(),
         changed_by_graphcut,
+        cut_blocks: all.len() as u64,
+        sweeps,
+        block_solves,
     })
 }
 
@@ -633,6 +771,26 @@ pub fn mesh_edges_in(
 /// The bytes of mesh pieces held in memory: a quarter of the memory limit.
 fn piece_budget(cfg: &ExtractConfig) -> u64 {
     cfg.run.memory_limit / 4
+}
+
+/// A brick's result kept for a later global step: in memory, or unit `.1` of a store.
+enum Held<T> {
+    Memory(T),
+    Disk(UnitStore, u64),
+    Taken,
+}
+
+impl<T: serde::de::DeserializeOwned> Held<T> {
+    /// The result, from memory or read back; each is taken once.
+    fn take(&mut self) -> Result<T, ExtractError> {
+        match std::mem::replace(self, Held::Taken) {
+            Held::Memory(t) => Ok(t),
+            Held::Disk(store, i) => store
+                .load_required(i)
+                .map_err(|e| ExtractError::Halt(Halt::Checkpoint(e))),
+            Held::Taken => unreachable!("a held result is taken once"),
+        }
+    }
 }
 
 /// Mesh pieces by brick, held in memory while they fit `budget` bytes and spilled to the

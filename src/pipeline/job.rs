@@ -234,6 +234,12 @@ impl WorkDir {
         Ok(Some(UnitStore::open(&self.root, stage)?))
     }
 
+    /// The folder for scratch arrays ([`crate::pipeline::spill::Spill`]): rebuilt by
+    /// every run, never resumed from.
+    pub fn scratch(&self) -> PathBuf {
+        self.root.join("scratch")
+    }
+
     /// Units of `stage` that must go to disk whether or not the job keeps checkpoints.
     pub fn spill(&self, stage: &str) -> Result<UnitStore, JobError> {
         Ok(UnitStore::open(&self.root, stage)?)

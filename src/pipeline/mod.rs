@@ -13,6 +13,7 @@ pub mod checkpoint;
 pub mod extract;
 pub mod job;
 pub mod progress;
+pub mod spill;
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

@@ -207,7 +207,7 @@ pub fn data_costs(q: &OffsetPoint, materials: &[Material], p: &EnergyParams, out
 /// The blur estimates of the profiles of `offsets` (`ln σ`), appended to `out`: a step's
 /// own ([`OffsetPoint::step_sigma`]) and, for a ridge, the σ under which each material
 /// that can make it would (`P = Δ_j·erf(A/(2√2σΔ_j))`, solved for σ).
-fn votes(offsets: &[[OffsetPoint; 2]], materials: &[Material], out: &mut Vec<f64>) {
+pub fn votes(offsets: &[[OffsetPoint; 2]], materials: &[Material], out: &mut Vec<f64>) {
     for pair in offsets {
         if let Some(s) = pair[0].step_sigma {
             out.push((s as f64).ln());
@@ -244,6 +244,11 @@ fn votes(offsets: &[[OffsetPoint; 2]], materials: &[Material], out: &mut Vec<f64
 pub fn data_blur(offsets: &[[OffsetPoint; 2]], materials: &[Material], prior: f64) -> DataBlur {
     let mut v = Vec::with_capacity(offsets.len() * 2);
     votes(offsets, materials, &mut v);
+    data_blur_of_votes(v, prior)
+}
+
+/// [`data_blur`] from the [`votes`] of the offset-points, gathered in any order.
+pub fn data_blur_of_votes(mut v: Vec<f64>, prior: f64) -> DataBlur {
     v.sort_by(f64::total_cmp);
     if v.is_empty() {
         return DataBlur {

@@ -4,6 +4,7 @@
 //! or files: [`crate::pipeline`] does.
 
 pub mod contour;
+pub mod cut;
 pub mod edges;
 pub mod energy;
 pub mod graph;

@@ -151,6 +151,74 @@ pub struct OffsetPoint {
     pub stop: Stop,
 }
 
+/// An [`OffsetPoint`] as a fixed-size record of plain numbers, for the arrays the driver
+/// may keep in a mapped file (`pipeline::spill`); [`PackedOffset::unpack`] returns the
+/// point bit for bit.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PackedOffset {
+    pos: [f64; 3],
+    value: f32,
+    gmag: f32,
+    /// `peak`, `area`, `base`; zero without a ridge.
+    ridge: [f32; 3],
+    /// Zero without a step blur.
+    step_sigma: f32,
+    steps: u8,
+    /// [`Stop`] as 0–3.
+    stop: u8,
+    /// Bit 0: a ridge; bit 1: a step blur.
+    flags: u8,
+    _pad: [u8; 5],
+}
+
+impl PackedOffset {
+    pub fn pack(q: &OffsetPoint) -> PackedOffset {
+        let r = q.ridge.unwrap_or(Ridge {
+            peak: 0.0,
+            area: 0.0,
+            base: 0.0,
+        });
+        PackedOffset {
+            pos: q.pos,
+            value: q.value,
+            gmag: q.gmag,
+            ridge: [r.peak, r.area, r.base],
+            step_sigma: q.step_sigma.unwrap_or(0.0),
+            steps: q.steps,
+            stop: match q.stop {
+                Stop::Flat => 0,
+                Stop::Reversed => 1,
+                Stop::Stationary => 2,
+                Stop::Capped => 3,
+            },
+            flags: q.ridge.is_some() as u8 | (q.step_sigma.is_some() as u8) << 1,
+            _pad: [0; 5],
+        }
+    }
+
+    pub fn unpack(&self) -> OffsetPoint {
+        OffsetPoint {
+            pos: self.pos,
+            value: self.value,
+            gmag: self.gmag,
+            ridge: (self.flags & 1 != 0).then_some(Ridge {
+                peak: self.ridge[0],
+                area: self.ridge[1],
+                base: self.ridge[2],
+            }),
+            step_sigma: (self.flags & 2 != 0).then_some(self.step_sigma),
+            steps: self.steps,
+            stop: match self.stop {
+                0 => Stop::Flat,
+                1 => Stop::Reversed,
+                2 => Stop::Stationary,
+                _ => Stop::Capped,
+            },
+        }
+    }
+}
+
 /// A ridge (or valley) of the profile across a thin part: signed height `peak` and area
 /// `area` (physical length × CT value) over the value `base` at its lower foot.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -687,6 +755,44 @@ pub fn offsets(
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn packed_offsets_unpack_bit_for_bit() {
+        let base = OffsetPoint {
+            pos: [1.25, -3.5, 1e9],
+            value: -0.0,
+            gmag: f32::MIN_POSITIVE,
+            ridge: None,
+            step_sigma: None,
+            steps: 255,
+            stop: Stop::Flat,
+        };
+        let ridge = Ridge {
+            peak: -0.0,
+            area: 3.5,
+            base: f32::MAX,
+        };
+        for stop in [Stop::Flat, Stop::Reversed, Stop::Stationary, Stop::Capped] {
+            for r in [None, Some(ridge)] {
+                for s in [None, Some(0.0), Some(1.7)] {
+                    let q = OffsetPoint {
+                        ridge: r,
+                        step_sigma: s,
+                        stop,
+                        ..base
+                    };
+                    let back = PackedOffset::pack(&q).unpack();
+                    assert_eq!(back, q);
+                    assert_eq!(back.value.to_bits(), q.value.to_bits());
+                    assert_eq!(
+                        back.ridge.map(|r| r.peak.to_bits()),
+                        q.ridge.map(|r| r.peak.to_bits())
+                    );
+                }
+            }
+        }
+        assert_eq!(std::mem::size_of::<PackedOffset>(), 56, "no hidden padding");
+    }
+
     use super::*;
 
     fn phi(x: f64) -> f64 {
