@@ -248,9 +248,12 @@ fn blocked_graph_cut_against_the_whole_graph_and_spilled_arrays() {
         "{differ} labels differ from the whole graph's ({changed} changed by the cut)"
     );
 
-    // The same job with every global array in scratch files, on one thread.
+    // The same job with every global array in scratch files, other bricks, one thread:
+    // the same offset-points bit for bit (their samples must not depend on where a
+    // brick starts), hence the same labels.
     let mut small = cfg.clone();
     small.run.memory_limit = 64;
+    small.run.brick = [37, 29, 23];
     let vol = ctmesh::volume::open(&small.input, &small.open).unwrap();
     let work = ctmesh::pipeline::job::WorkDir::temporary().unwrap();
     let driver = Driver::new(1, Progress::quiet()).unwrap();

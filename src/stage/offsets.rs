@@ -298,12 +298,15 @@ impl<'a> Fields<'a> {
         }
     }
 
-    /// Cell and weights of a trilinear sample at `x` (voxel units).
+    /// Cell and weights of a trilinear sample at `x` (voxel units). Fractions are taken
+    /// from the global coordinate (`x − ⌊x⌋`, exact), never from `x − ext.min`, which
+    /// rounds when the extent starts below 0: the samples must not depend on the brick.
     #[inline]
     fn cell(&self, x: [f64; 3]) -> (usize, [f32; 3]) {
-        let l: [f64; 3] = std::array::from_fn(|a| x[a] - self.ext.min[a] as f64);
-        let i: [usize; 3] = std::array::from_fn(|a| l[a].floor().max(0.0) as usize);
-        let t: [f32; 3] = std::array::from_fn(|a| (l[a] - i[a] as f64) as f32);
+        let i: [usize; 3] =
+            std::array::from_fn(|a| (x[a].floor() as i64 - self.ext.min[a]).max(0) as usize);
+        let t: [f32; 3] =
+            std::array::from_fn(|a| (x[a] - (i[a] as i64 + self.ext.min[a]) as f64) as f32);
         (i[0] + self.stride[1] * i[1] + self.stride[2] * i[2], t)
     }
 
@@ -335,12 +338,12 @@ impl<'a> Fields<'a> {
         let mut idx = [[0usize; 4]; 3];
         let mut w = [[0f64; 4]; 3];
         for a in 0..3 {
-            let l = x[a] - self.ext.min[a] as f64;
-            let f = l.floor();
-            w[a] = catmull_rom(l - f);
+            let f = x[a].floor();
+            w[a] = catmull_rom(x[a] - f);
             let top = self.shape[a] as i64 - 1;
+            let base = f as i64 - self.ext.min[a];
             for (k, slot) in idx[a].iter_mut().enumerate() {
-                *slot = (f as i64 + k as i64 - 1).clamp(0, top) as usize * self.stride[a];
+                *slot = (base + k as i64 - 1).clamp(0, top) as usize * self.stride[a];
             }
         }
         let mut acc = 0.0;
@@ -366,11 +369,10 @@ impl<'a> Fields<'a> {
         let mut base = [0usize; 3];
         let mut t = [0f64; 3];
         for a in 0..3 {
-            let l = x[a] - self.ext.min[a] as f64;
-            let hi = self.shape[a].saturating_sub(3).max(1) as f64;
-            let f = l.floor().clamp(1.0, hi);
+            let hi = self.shape[a].saturating_sub(3).max(1) as i64;
+            let f = (x[a].floor() as i64 - self.ext.min[a]).clamp(1, hi);
             base[a] = f as usize;
-            t[a] = (l - f).clamp(0.0, 1.0);
+            t[a] = (x[a] - (f + self.ext.min[a]) as f64).clamp(0.0, 1.0);
         }
         let (v, s, sp) = (self.values, self.stride, self.spacing);
         let at = |i: usize| v[i] as f64;
@@ -820,6 +822,56 @@ mod tests {
     /// blurred by `sigma`.
     fn plate(x: [f64; 3], axis: usize, a: f64, w: f64, delta: f64, base: f64, sigma: f64) -> f64 {
         base + delta * (phi((x[axis] - a) / sigma) - phi((x[axis] - a - w) / sigma))
+    }
+
+    #[test]
+    fn samples_do_not_depend_on_where_the_extent_starts() {
+        let f = |p: [f64; 3]| (0.3 * p[0]).sin() * 1e4 + (0.2 * p[1] * p[2]).cos() * 3e3;
+        let at = [
+            Extent::new([-17, -17, -17], [40, 40, 40]),
+            Extent::new([5, 3, 7], [40, 40, 40]),
+        ];
+        let vols: Vec<Vec<f32>> = at.iter().map(|e| volume(e, f)).collect();
+        let fields: Vec<Fields> = at
+            .iter()
+            .zip(&vols)
+            .map(|(e, v)| Fields::new(v, e, [1.0, 0.7, 1.3]))
+            .collect();
+        let mut s = 5u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..2000 {
+            let x = [
+                12.0 + 20.0 * rnd(),
+                10.0 + 22.0 * rnd(),
+                11.0 + 20.0 * rnd(),
+            ];
+            let (a, b) = (&fields[0], &fields[1]);
+            assert_eq!(a.value(x).to_bits(), b.value(x).to_bits(), "{x:?}");
+            assert_eq!(
+                a.value_cubic(x).to_bits(),
+                b.value_cubic(x).to_bits(),
+                "{x:?}"
+            );
+            assert_eq!(
+                a.gradient(x).map(f32::to_bits),
+                b.gradient(x).map(f32::to_bits)
+            );
+            assert_eq!(
+                a.grad_gmag(x).map(f32::to_bits),
+                b.grad_gmag(x).map(f32::to_bits)
+            );
+            let (ha, hb) = (a.hessian(x), b.hessian(x));
+            assert_eq!(
+                ha.map(|r| r.map(f64::to_bits)),
+                hb.map(|r| r.map(f64::to_bits)),
+                "{x:?}"
+            );
+        }
     }
 
     #[test]
