@@ -6,7 +6,7 @@ use crate::cli::{ExtractArgs, Method};
 use crate::config::{ExtractConfig, MeshFormat};
 use crate::mesh::obj::write_obj;
 use crate::mesh::ply::{PlyFormat, PlyWriter};
-use crate::mesh::points::{PointRecord, write_points};
+use crate::mesh::points::{PointRecord, write_points_from};
 use crate::mesh::stl::write_stl;
 use crate::mesh::{Mesh, MeshError, MeshOut};
 use crate::pipeline::Halt;
@@ -227,17 +227,12 @@ fn write_edge_points(
     ascii: bool,
 ) -> std::io::Result<()> {
     let info = vol.info();
-    let recs: Vec<PointRecord> = r
-        .points
-        .iter()
-        .zip(&r.labels)
-        .map(|(e, l)| PointRecord {
-            pos: info.world(e.p).map(|v| v as f32),
-            normal: e.n,
-            gmag: e.g,
-            label_plus: l[0],
-            label_minus: l[1],
-        })
-        .collect();
-    write_points(path, &recs, ascii)
+    let recs = r.points.iter().zip(&r.labels).map(|(e, l)| PointRecord {
+        pos: info.world(e.p).map(|v| v as f32),
+        normal: e.n,
+        gmag: e.g,
+        label_plus: l[0],
+        label_minus: l[1],
+    });
+    write_points_from(path, r.points.len(), recs, ascii)
 }

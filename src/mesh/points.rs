@@ -21,7 +21,18 @@ pub struct PointRecord {
 
 /// Writes `points` to `path` (binary little endian, or text with `ascii`), atomically.
 pub fn write_points(path: &Path, points: &[PointRecord], ascii: bool) -> std::io::Result<()> {
+    write_points_from(path, points.len(), points.iter().copied(), ascii)
+}
+
+/// [`write_points`] from `n` records made one at a time (no array of them in memory).
+pub fn write_points_from(
+    path: &Path,
+    n: usize,
+    points: impl Iterator<Item = PointRecord>,
+    ascii: bool,
+) -> std::io::Result<()> {
     let mut f = AtomicFile::create(path)?;
+    let mut written = 0usize;
     let format = if ascii {
         "ascii"
     } else {
@@ -33,9 +44,10 @@ pub fn write_points(path: &Path, points: &[PointRecord], ascii: bool) -> std::io
          property float x\nproperty float y\nproperty float z\n\
          property float nx\nproperty float ny\nproperty float nz\nproperty float gmag\n\
          property uchar label_plus\nproperty uchar label_minus\nend_header\n",
-        points.len()
+        n
     )?;
     for p in points {
+        written += 1;
         if ascii {
             writeln!(
                 f,
@@ -65,6 +77,11 @@ pub fn write_points(path: &Path, points: &[PointRecord], ascii: bool) -> std::io
             rec[29] = p.label_minus;
             f.write_all(&rec)?;
         }
+    }
+    if written != n {
+        return Err(std::io::Error::other(format!(
+            "{written} edge-points written, {n} announced"
+        )));
     }
     f.commit()
 }

@@ -139,6 +139,28 @@ pub struct EdgeResult {
     pub report: EdgeReport,
 }
 
+impl EdgeResult {
+    /// Heap bytes held in memory (a mapped array's pages are file-backed, not counted).
+    pub fn heap_bytes(&self) -> u64 {
+        let arrays = if self.points.is_mapped() {
+            0
+        } else {
+            self.points.bytes()
+        } + if self.offsets.is_mapped() {
+            0
+        } else {
+            self.offsets.bytes()
+        };
+        arrays
+            + (self.labels.capacity() * 2) as u64
+            + self
+                .by_brick
+                .iter()
+                .map(|v| v.capacity() as u64 * 4 + 24)
+                .sum::<u64>()
+    }
+}
+
 /// Step 1's parameters from the job.
 pub fn edge_params(cfg: &ExtractConfig, volume: &dyn Volume) -> EdgeParams {
     let info = volume.info();
@@ -731,9 +753,13 @@ pub fn mesh_edges_in(
     report.regions = resolved.iter().map(|r| r.len() as u64).sum();
 
     // Phase 4: contour every brick, with phase 3's labels (undefined points taking their
-    // region's) and f_j evaluated only where the contouring asks.
+    // region's) and f_j evaluated only where the contouring asks. The mesh pieces held in
+    // memory get what the limit's quarter leaves beside the global structures held now:
+    // phase 3's labels and the edge-points' labels and brick lists.
+    let held = regions.iter().map(RegionBrick::heap_bytes).sum::<u64>() + res.heap_bytes();
+    let budget = piece_budget(cfg).saturating_sub(held);
     let cparams = ContourParams::default();
-    let mut sink = MeshSink::new(labels_out, &grid, piece_budget(cfg), work);
+    let mut sink = MeshSink::new(labels_out, &grid, budget, work);
     driver.run_ordered_saved(
         "contour",
         "bricks",

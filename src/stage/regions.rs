@@ -29,7 +29,7 @@ pub const COMPONENT: u32 = 256;
 pub struct RunLabels {
     core: Extent,
     /// `row_start[r]..row_start[r + 1]`: the runs of row `r = y + ny·z` (core-relative).
-    row_start: Vec<usize>,
+    row_start: Vec<u32>,
     /// `(start x relative to the core, code)`; a run ends where the next one starts.
     runs: Vec<(u32, u32)>,
 }
@@ -37,6 +37,11 @@ pub struct RunLabels {
 impl RunLabels {
     pub fn core(&self) -> &Extent {
         &self.core
+    }
+
+    /// Heap bytes held.
+    pub fn heap_bytes(&self) -> u64 {
+        (self.row_start.capacity() * 4 + self.runs.capacity() * 8) as u64
     }
 
     /// Number of runs (a measure of the memory held: 8 bytes each).
@@ -52,7 +57,7 @@ impl RunLabels {
     #[inline]
     fn row(&self, y: usize, z: usize) -> &[(u32, u32)] {
         let r = y + self.core.shape()[1] as usize * z;
-        &self.runs[self.row_start[r]..self.row_start[r + 1]]
+        &self.runs[self.row_start[r] as usize..self.row_start[r + 1] as usize]
     }
 
     /// The code at point `p` of the core.
@@ -96,6 +101,15 @@ pub struct RegionBrick {
     pub value_count: Vec<u64>,
     /// The core's labels, undefined points coded by component.
     pub labels: RunLabels,
+}
+
+impl RegionBrick {
+    /// Heap bytes held.
+    pub fn heap_bytes(&self) -> u64 {
+        (self.votes.capacity() * 8 + self.value_sum.capacity() * 8 + self.value_count.capacity() * 8)
+            as u64
+            + self.labels.heap_bytes()
+    }
 }
 
 struct UnionFind(Vec<u32>);
@@ -156,9 +170,9 @@ pub fn local_regions(
             runs.push((x as u32, code));
             x += len;
         }
-        row_start.push(runs.len());
+        row_start.push(runs.len() as u32);
     }
-    let row = |r: usize| row_start[r]..row_start[r + 1];
+    let row = |r: usize| row_start[r] as usize..row_start[r + 1] as usize;
     // Unite undefined runs overlapping in the rows below (y − 1) and behind (z − 1).
     let mut uf = UnionFind::new(undefined as usize);
     for z in 0..sz {
