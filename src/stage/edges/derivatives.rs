@@ -293,6 +293,14 @@ impl Around<'_> {
         (self.plane[(d[2] + 2) as usize] as isize + d[0] + d[1] * self.sy as isize) as usize
     }
 
+    /// The array offset of `v + q + d`, `q` an in-plane offset (this the gradient around
+    /// the plane's origin).
+    #[inline]
+    pub fn offset_from(&self, q: u32, d: [isize; 3]) -> usize {
+        ((self.plane[(d[2] + 2) as usize] + q as usize) as isize + d[0] + d[1] * self.sy as isize)
+            as usize
+    }
+
     /// `g(v + d)`.
     #[inline]
     pub fn at(&self, d: [isize; 3]) -> [f64; 3] {

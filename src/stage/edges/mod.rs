@@ -45,16 +45,14 @@ pub mod smooth;
 pub mod subvoxel;
 
 use crate::grid::{Extent, global_index};
-use derivatives::{
-    Around, Candidate, Field, GradientRing, RING, Scan, Steps, gradient4_at, phi_at,
-};
+use derivatives::{Around, Candidate, Field, GradientRing, Scan, Steps, gradient4_at, phi_at};
 pub use sigma::{
     BlurEstimate, BlurSample, DataThresholds, GradientHistogram, Thresholds, data_thresholds,
     estimate_blur, estimate_sigma, estimation_floors, field_sigma, noise_low, thresholds,
 };
 use subvoxel::{
-    cells, gaussian_offset, interpolate_gradient, interpolate_gradient_cubic, parabola_offset,
-    zero_crossing,
+    cells, gaussian_offset, interpolate_gradient, interpolate_gradient_cubic,
+    interpolate_gradient_cubic4, interpolate_gradient4, parabola_offset, zero_crossing,
 };
 
 /// Errors of Step 1. The parameter errors name the flag at fault.
@@ -364,6 +362,13 @@ impl PhiCache<'_> {
     }
 }
 
+/// The non-maximum suppression's test: `|g(v)| > |g(u+)|` and `|g(v)| > |g(u−)|` (with a
+/// NaN `|g(u+)|` not a reason to reject, as in [`Ctx::maximum`], which tests it first).
+#[inline]
+fn is_maximum(m: f64, a: f64, c: f64) -> bool {
+    if m <= c { false } else { m > a }
+}
+
 /// splitmix64: decorrelates neighbouring global indices for the blur sample.
 #[inline]
 fn mix(mut x: u64) -> u64 {
@@ -452,13 +457,16 @@ impl Ctx<'_> {
     #[inline]
     #[allow(clippy::type_complexity)]
     fn line(&self, g: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
+        // Written out rather than through array closures, which are not always inlined
+        // here, the hottest arithmetic of Step 1.
         let m = norm(g);
         let inv = 1.0 / m;
-        let e = g.map(|c| c * inv);
+        let e = [g[0] * inv, g[1] * inv, g[2] * inv];
         let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
         let t = self.d / emax;
-        let dir: [f64; 3] = std::array::from_fn(|i| e[i] * self.inv_spacing[i]);
-        (m, e, t, dir, dir.map(|c| c * t))
+        let s = self.inv_spacing;
+        let dir = [e[0] * s[0], e[1] * s[1], e[2] * s[2]];
+        (m, e, t, dir, [dir[0] * t, dir[1] * t, dir[2] * t])
     }
 
     /// The non-maximum suppression at a voxel: `(|g(v)|, |g(u−)|, |g(u+)|)` if it is an
@@ -468,10 +476,62 @@ impl Ctx<'_> {
         let (m, _, _, _, delta) = self.line(g.at([0, 0, 0]));
         let c = norm(interpolate_gradient(g, delta));
         if m <= c {
+            // Not a maximum whatever a is: no need to interpolate it.
             return None;
         }
-        let a = norm(interpolate_gradient(g, delta.map(|c| -c)));
-        (m > a).then_some((m, a, c))
+        let a = norm(interpolate_gradient(g, [-delta[0], -delta[1], -delta[2]]));
+        is_maximum(m, a, c).then_some((m, a, c))
+    }
+
+    /// [`Ctx::maximum`] at four voxels at once, lane by lane (see
+    /// [`subvoxel::interpolate_gradient4`]): `(|g(v)|, |g(u−)|, |g(u+)|)` per lane, the same
+    /// to the bit; lane `l` is an edge-voxel if `!(m <= c) && m > a`, the test `maximum`
+    /// makes.
+    #[inline]
+    fn suppression4(&self, g: &Around, q: [u32; 4]) -> ([f64; 4], [f64; 4], [f64; 4]) {
+        let mut m = [0.0f64; 4];
+        let mut delta = [[0.0f64; 4]; 3];
+        for l in 0..4 {
+            let o = g.offset_from(q[l], [0, 0, 0]);
+            let (ml, _, _, _, dl) = self.line([g.gx[o] as f64, g.gy[o] as f64, g.gz[o] as f64]);
+            m[l] = ml;
+            for i in 0..3 {
+                delta[i][l] = dl[i];
+            }
+        }
+        let minus = delta.map(|d| d.map(|x| -x));
+        let (c, a) = (
+            interpolate_gradient4(g, q, &delta),
+            interpolate_gradient4(g, q, &minus),
+        );
+        let norm4 = |v: [[f64; 4]; 3]| -> [f64; 4] {
+            std::array::from_fn(|l| norm([v[0][l], v[1][l], v[2][l]]))
+        };
+        (m, norm4(a), norm4(c))
+    }
+
+    /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels of one plane (`q`, offsets in the
+    /// plane whose origin `g` is around), lane by lane: the values [`Ctx::point`] computes.
+    fn cubic4(&self, g: &Around, q: [u32; 4]) -> [(f64, f64); 4] {
+        let mut delta = [[0.0f64; 4]; 3];
+        for l in 0..4 {
+            let o = g.offset_from(q[l], [0, 0, 0]);
+            let (_, _, _, _, dl) = self.line([g.gx[o] as f64, g.gy[o] as f64, g.gz[o] as f64]);
+            for i in 0..3 {
+                delta[i][l] = dl[i];
+            }
+        }
+        let minus = delta.map(|d| d.map(|x| -x));
+        let (c, a) = (
+            interpolate_gradient_cubic4(g, q, &delta),
+            interpolate_gradient_cubic4(g, q, &minus),
+        );
+        std::array::from_fn(|l| {
+            (
+                norm([a[0][l], a[1][l], a[2][l]]),
+                norm([c[0][l], c[1][l], c[2][l]]),
+            )
+        })
     }
 
     #[inline]
@@ -490,10 +550,13 @@ impl Ctx<'_> {
     }
 
     /// Steps 4a–4c at an edge-voxel: sub-voxel point, normal, blur estimate.
+    /// `cubic`: `|g(u−)|, |g(u+)|` by Catmull-Rom if the caller has them already (see
+    /// [`Ctx::cubic4`]).
     fn point(
         &self,
         g: &Around,
         mx: &Maximum,
+        cubic: Option<(f64, f64)>,
         phi: &mut PhiCache,
         stats: &mut EdgeStats,
     ) -> EdgePoint {
@@ -512,10 +575,12 @@ impl Ctx<'_> {
 
         // 4a. The sub-voxel point, as a parameter s along the gradient line.
         let s_par = parabola_offset(a, m, c, t);
-        let (ac, cc) = (
-            norm(interpolate_gradient_cubic(g, delta.map(|c| -c))),
-            norm(interpolate_gradient_cubic(g, delta)),
-        );
+        let (ac, cc) = cubic.unwrap_or_else(|| {
+            (
+                norm(interpolate_gradient_cubic(g, delta.map(|c| -c))),
+                norm(interpolate_gradient_cubic(g, delta)),
+            )
+        });
         let s_gauss = gaussian_offset(ac, m, cc, t);
         let found = match params.subvoxel {
             Subvoxel::Parabola => Some(s_par),
@@ -766,22 +831,38 @@ fn run(
             let zn = z - 1;
             if in_part(zn) {
                 let planes = ring.planes(zn);
-                for c in &scratch.candidates {
-                    let v = [c.x, c.y, zn];
+                if surveying {
                     // The survey uses the sampled maxima only: no need to test the others.
-                    let early = surveying.then(|| global_index(params.dims, v));
-                    if early.is_some_and(|index| !ctx.sampled(index)) {
-                        continue;
+                    scratch
+                        .candidates
+                        .retain(|c| ctx.sampled(global_index(params.dims, [c.x, c.y, zn])));
+                }
+                let mut push = |c: &Candidate, (m, a, cc): (f64, f64, f64)| {
+                    let v = [c.x, c.y, zn];
+                    scratch.maxima.push(Maximum {
+                        q: c.q,
+                        v,
+                        index: global_index(params.dims, v),
+                        m,
+                        a,
+                        c: cc,
+                    });
+                };
+                // Four candidates at a time: their long chains of roots, divisions and
+                // interpolations then overlap.
+                let origin = ring.around(&planes, 0);
+                let mut quads = scratch.candidates.chunks_exact(4);
+                for q in &mut quads {
+                    let (m, a, cc) = ctx.suppression4(&origin, [q[0].q, q[1].q, q[2].q, q[3].q]);
+                    for l in 0..4 {
+                        if is_maximum(m[l], a[l], cc[l]) {
+                            push(&q[l], (m[l], a[l], cc[l]));
+                        }
                     }
-                    if let Some((m, a, cc)) = ctx.maximum(&ring.around(&planes, c.q)) {
-                        scratch.maxima.push(Maximum {
-                            q: c.q,
-                            v,
-                            index: early.unwrap_or_else(|| global_index(params.dims, v)),
-                            m,
-                            a,
-                            c: cc,
-                        });
+                }
+                for c in quads.remainder() {
+                    if let Some(mac) = ctx.maximum(&ring.around(&planes, c.q)) {
+                        push(c, mac);
                     }
                 }
             }
@@ -794,7 +875,13 @@ fn run(
                     .iter()
                     .take_while(|mx| mx.v[2] == z - 2)
                 {
-                    let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
+                    let p = ctx.point(
+                        &ring.around(&planes, mx.q),
+                        mx,
+                        None,
+                        &mut phi,
+                        &mut out.stats,
+                    );
                     out.points.push(p);
                     done += 1;
                 }
@@ -837,20 +924,46 @@ fn run(
     // each computed again as the maxima move up through the brick.
     out.points.reserve(scratch.maxima.len());
     let ring = &mut scratch.ring;
-    let mut planes_of = i64::MIN;
-    let mut planes = [0usize; RING];
-    for mx in &scratch.maxima {
-        let z = mx.v[2];
-        if z != planes_of {
-            ring.seek(z - 2);
-            while ring.next_plane() < z + 3 {
-                ring.push_plane(&ctx.field, half, None);
-            }
-            planes = ring.planes(z);
-            planes_of = z;
+    let mx = &scratch.maxima;
+    let mut i = 0;
+    while i < mx.len() {
+        let z = mx[i].v[2];
+        let mut e = i + 1;
+        while e < mx.len() && mx[e].v[2] == z {
+            e += 1;
         }
-        let p = ctx.point(&ring.around(&planes, mx.q), mx, &mut phi, &mut out.stats);
-        out.points.push(p);
+        ring.seek(z - 2);
+        while ring.next_plane() < z + 3 {
+            ring.push_plane(&ctx.field, half, None);
+        }
+        let planes = ring.planes(z);
+        let origin = ring.around(&planes, 0);
+        // The Catmull-Rom samples, the costliest part, four maxima at a time.
+        let mut quads = mx[i..e].chunks_exact(4);
+        for quad in &mut quads {
+            let cubic = ctx.cubic4(&origin, [0, 1, 2, 3].map(|l| quad[l].q));
+            for (m, cu) in quad.iter().zip(cubic) {
+                let p = ctx.point(
+                    &ring.around(&planes, m.q),
+                    m,
+                    Some(cu),
+                    &mut phi,
+                    &mut out.stats,
+                );
+                out.points.push(p);
+            }
+        }
+        for m in quads.remainder() {
+            let p = ctx.point(
+                &ring.around(&planes, m.q),
+                m,
+                None,
+                &mut phi,
+                &mut out.stats,
+            );
+            out.points.push(p);
+        }
+        i = e;
     }
     Ok(out)
 }

@@ -44,7 +44,7 @@ pub fn trilinear(c: &[f64; 8], f: [f64; 3]) -> f64 {
 /// The cells and fractions of displacement `delta` from `v`.
 #[inline]
 pub fn cells(delta: [f64; 3]) -> ([isize; 3], [f64; 3]) {
-    let c = delta.map(cell);
+    let c = [cell(delta[0]), cell(delta[1]), cell(delta[2])];
     ([c[0].0, c[1].0, c[2].0], [c[0].1, c[1].1, c[2].1])
 }
 
@@ -55,21 +55,81 @@ pub fn interpolate_gradient(g: &Around, delta: [f64; 3]) -> [f64; 3] {
     let (b, f) = cells(delta);
     let p0 = g.offset(b);
     let p1 = g.offset([b[0], b[1], b[2] + 1]);
+    [
+        trilinear_in(g.gx, p0, p1, g.sy, f),
+        trilinear_in(g.gy, p0, p1, g.sy, f),
+        trilinear_in(g.gz, p0, p1, g.sy, f),
+    ]
+}
+
+/// Trilinear interpolation of `arr` in the cell whose corners start at `p0` (lower plane)
+/// and `p1` (upper plane), rows `sy` apart: one bounds check per plane.
+#[inline(always)]
+fn trilinear_in(arr: &[f32], p0: usize, p1: usize, sy: usize, f: [f64; 3]) -> f64 {
+    let (r0, r1) = (&arr[p0..p0 + sy + 2], &arr[p1..p1 + sy + 2]);
+    let c = [
+        r0[0] as f64,
+        r0[1] as f64,
+        r0[sy] as f64,
+        r0[sy + 1] as f64,
+        r1[0] as f64,
+        r1[1] as f64,
+        r1[sy] as f64,
+        r1[sy + 1] as f64,
+    ];
+    trilinear(&c, f)
+}
+
+/// [`interpolate_gradient`] at four voxels of one plane at once: `g` the gradient around the
+/// plane's origin (in-plane offset 0), `q[l]` the voxels' in-plane offsets, `delta[axis][l]`
+/// their displacements. Written lane by lane so that the four run side by side (in vector
+/// registers where the compiler can): each lane's arithmetic is exactly that of
+/// [`interpolate_gradient`], so are its results, to the bit.
+// Lanes are indexed in step across several arrays on purpose: that is what lets them run
+// side by side.
+#[allow(clippy::needless_range_loop)]
+#[inline]
+pub fn interpolate_gradient4(g: &Around, q: [u32; 4], delta: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
+    let mut f = [[0.0f64; 4]; 3];
+    let mut p0 = [0usize; 4];
+    let mut p1 = [0usize; 4];
+    for l in 0..4 {
+        let (b, fl) = cells([delta[0][l], delta[1][l], delta[2][l]]);
+        for i in 0..3 {
+            f[i][l] = fl[i];
+        }
+        p0[l] = g.offset_from(q[l], b);
+        p1[l] = g.offset_from(q[l], [b[0], b[1], b[2] + 1]);
+    }
     let sy = g.sy;
-    // The corners `c[dx + 2·dy + 4·dz]`, one bounds check per plane and component.
-    let comp = |arr: &[f32]| -> f64 {
-        let (r0, r1) = (&arr[p0..p0 + sy + 2], &arr[p1..p1 + sy + 2]);
-        let c = [
-            r0[0] as f64,
-            r0[1] as f64,
-            r0[sy] as f64,
-            r0[sy + 1] as f64,
-            r1[0] as f64,
-            r1[1] as f64,
-            r1[sy] as f64,
-            r1[sy + 1] as f64,
-        ];
-        trilinear(&c, f)
+    let comp = |a: &[f32]| -> [f64; 4] {
+        let mut c = [[0.0f64; 4]; 8];
+        for l in 0..4 {
+            let (r0, r1) = (&a[p0[l]..p0[l] + sy + 2], &a[p1[l]..p1[l] + sy + 2]);
+            c[0][l] = r0[0] as f64;
+            c[1][l] = r0[1] as f64;
+            c[2][l] = r0[sy] as f64;
+            c[3][l] = r0[sy + 1] as f64;
+            c[4][l] = r1[0] as f64;
+            c[5][l] = r1[1] as f64;
+            c[6][l] = r1[sy] as f64;
+            c[7][l] = r1[sy + 1] as f64;
+        }
+        let mut out = [0.0f64; 4];
+        for l in 0..4 {
+            let y0 = lerp(
+                lerp(c[0][l], c[1][l], f[0][l]),
+                lerp(c[2][l], c[3][l], f[0][l]),
+                f[1][l],
+            );
+            let y1 = lerp(
+                lerp(c[4][l], c[5][l], f[0][l]),
+                lerp(c[6][l], c[7][l], f[0][l]),
+                f[1][l],
+            );
+            out[l] = lerp(y0, y1, f[2][l]);
+        }
+        out
     };
     [comp(g.gx), comp(g.gy), comp(g.gz)]
 }
@@ -113,6 +173,50 @@ pub fn interpolate_gradient_cubic(g: &Around, delta: [f64; 3]) -> [f64; 3] {
                         + wx[1] * row[1] as f64
                         + wx[2] * row[2] as f64
                         + wx[3] * row[3] as f64);
+            }
+        }
+    }
+    acc
+}
+
+/// [`interpolate_gradient_cubic`] at four voxels of one plane at once, as
+/// [`interpolate_gradient4`]: the same arithmetic lane by lane, the same results to the bit.
+#[allow(clippy::needless_range_loop)]
+#[inline]
+pub fn interpolate_gradient_cubic4(
+    g: &Around,
+    q: [u32; 4],
+    delta: &[[f64; 4]; 3],
+) -> [[f64; 4]; 3] {
+    let mut w = [[[0.0f64; 4]; 4]; 3];
+    let mut first = [[0usize; 4]; 4];
+    for l in 0..4 {
+        let (b, f) = cells([delta[0][l], delta[1][l], delta[2][l]]);
+        for i in 0..3 {
+            let c = catmull_rom(f[i]);
+            for n in 0..4 {
+                w[i][n][l] = c[n];
+            }
+        }
+        for (k, fk) in first.iter_mut().enumerate() {
+            fk[l] = g.offset_from(q[l], [b[0] - 1, b[1] - 1, b[2] - 1 + k as isize]);
+        }
+    }
+    let [wx, wy, wz] = w;
+    let mut acc = [[0.0f64; 4]; 3];
+    for k in 0..4 {
+        for j in 0..4 {
+            for (a, arr) in acc.iter_mut().zip([g.gx, g.gy, g.gz]) {
+                for l in 0..4 {
+                    let r = first[k][l] + j * g.sy;
+                    let row = &arr[r..r + 4];
+                    a[l] += wz[k][l]
+                        * wy[j][l]
+                        * (wx[0][l] * row[0] as f64
+                            + wx[1][l] * row[1] as f64
+                            + wx[2][l] * row[2] as f64
+                            + wx[3][l] * row[3] as f64);
+                }
             }
         }
     }
@@ -297,6 +401,60 @@ mod tests {
                     (got[i] - want[i]).abs() < 1e-5,
                     "{d:?}: {got:?} vs {want:?}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn four_lane_interpolation_equals_the_scalar_one_to_the_bit() {
+        use crate::grid::Extent;
+        let ext = Extent::new([-2, -2, -2], [9, 7, 3]);
+        let h = |p: [i64; 3], k: u64| {
+            let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
+            ((x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15 + k) >> 40) as f32 / 1e3 - 8.0
+        };
+        let (gx, gy, gz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
+            ext.points().map(|p| h(p, 1)).collect(),
+            ext.points().map(|p| h(p, 2)).collect(),
+            ext.points().map(|p| h(p, 3)).collect(),
+        );
+        let plane = |q: i64| -> [usize; 5] {
+            std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2]) + q as usize)
+        };
+        let around = |q: i64| Around {
+            gx: &gx,
+            gy: &gy,
+            gz: &gz,
+            plane: plane(q),
+            sy: ext.strides()[1],
+        };
+        let origin = around(0);
+        let deltas = [
+            [0.3, -0.7, 0.9],
+            [-1.0, 0.5, -0.0],
+            [1.0, -0.25, 0.0],
+            [-0.999, 0.001, -1.0],
+        ];
+        // Four voxels of the plane z = 0 (rows of 11), two from every face of the box:
+        // (2, 1), (6, 2), (5, 4), (3, 3).
+        let q = [2u32 + 11, 6 + 22, 5 + 44, 3 + 33];
+        for shift in 0..4 {
+            let d: [[f64; 4]; 3] =
+                std::array::from_fn(|i| std::array::from_fn(|l| deltas[(l + shift) % 4][i]));
+            let got = interpolate_gradient4(&origin, q, &d);
+            let got_cubic = interpolate_gradient_cubic4(&origin, q, &d);
+            for l in 0..4 {
+                let dl = [d[0][l], d[1][l], d[2][l]];
+                let want = interpolate_gradient(&around(q[l] as i64), dl);
+                let want_cubic = interpolate_gradient_cubic(&around(q[l] as i64), dl);
+                for i in 0..3 {
+                    assert_eq!(got[i][l].to_bits(), want[i].to_bits(), "lane {l} axis {i}");
+                    assert_eq!(
+                        got_cubic[i][l].to_bits(),
+                        want_cubic[i].to_bits(),
+                        "cubic: lane {l} axis {i}"
+                    );
+                }
             }
         }
     }
