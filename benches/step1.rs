@@ -12,7 +12,12 @@
 //! faster build can be checked for bit-identical output.
 //!
 //!     cargo bench --bench step1 -- VOLUME [-m NAME=VALUE+-TOL ...] [--threads N]
-//!         [--brick N|X,Y,Z] [--repeat N]
+//!         [--brick N|X,Y,Z] [--repeat N] [--step1-only] [--proposed] [--survey-every K]
+//!         [--blur-every K]
+//!
+//! `--proposed` runs the driver changes that leave every result as it is (the hysteresis's
+//! local step on the workers, the kept points merged by a stable sort); `--survey-every`
+//! and `--blur-every` thin the survey, which may move the thresholds (the digest tells).
 //!
 //! `VOLUME` may also come from `CTMESH_BENCH_VOLUME`; without `-m` the materials are read
 //! from the `flags` of the phantom's truth file beside it (`NAME.truth.json`).
@@ -58,6 +63,7 @@ fn parse_args() -> Result<Args> {
     let mut variant = Variant {
         proposed: false,
         survey_every: 1,
+        blur_every: edges::BLUR_EVERY,
     };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
@@ -88,6 +94,14 @@ fn parse_args() -> Result<Args> {
             }
             "--step1-only" => step1_only = true,
             "--proposed" => variant.proposed = true,
+            "--blur-every" => {
+                variant.blur_every = value("--blur-every")?
+                    .parse()
+                    .map_err(|_| anyhow!("--blur-every: expected a positive integer"))?;
+                if variant.blur_every == 0 {
+                    bail!("--blur-every: expected at least 1");
+                }
+            }
             "--survey-every" => {
                 variant.survey_every = value("--survey-every")?
                     .parse()
@@ -325,10 +339,14 @@ struct Step1 {
 /// gathered into a vector of the right size and merged by a stable sort (which finds the
 /// bricks' sorted runs) — changes to `edges_and_labels` that leave every result as it is.
 /// `survey_every`: [`EdgeParams::survey_every`] (1: every plane, as `edges_and_labels`).
+/// Both options of the survey change its blur samples and histogram, so possibly the
+/// thresholds and the kept points; the digest tells.
 #[derive(Clone, Copy)]
 struct Variant {
     proposed: bool,
     survey_every: u64,
+    /// [`EdgeParams::blur_every`] of the survey (`BLUR_EVERY`, as `edges_and_labels`).
+    blur_every: u64,
 }
 
 fn step1(
@@ -341,6 +359,7 @@ fn step1(
     let info = volume.info().clone();
     let mut params = EdgeParams::new(info.dims, info.spacing);
     params.survey_every = variant.survey_every;
+    params.blur_every = variant.blur_every;
     let (_, blur_floor) = edges::estimation_floors(values, info.spacing)?;
     params.blur_floor = blur_floor as f32;
 
@@ -527,7 +546,7 @@ fn main() -> Result<()> {
     let mvs = |s: f64| voxels as f64 / s / 1e6;
     println!(
         "step1 bench: {} ({:?} {}, {:.1} MVoxel), {} threads on {} cores, brick {:?}, halo {}, \
-         {} bricks, best of {}{}{}",
+         {} bricks, best of {}{}{}{}",
         args.volume.display(),
         info.dims,
         info.dtype,
@@ -545,6 +564,11 @@ fn main() -> Result<()> {
         },
         if args.variant.survey_every > 1 {
             format!(", survey of one slab in {}", args.variant.survey_every)
+        } else {
+            String::new()
+        },
+        if args.variant.blur_every != edges::BLUR_EVERY {
+            format!(", blur sample of one point in {}", args.variant.blur_every)
         } else {
             String::new()
         }
