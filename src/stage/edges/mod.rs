@@ -383,6 +383,26 @@ fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
+/// `|v|` per lane of four vectors (`v[axis][lane]`), as [`norm`].
+#[inline(always)]
+fn norm4(v: &[[f64; 4]; 3]) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    for (l, o) in out.iter_mut().enumerate() {
+        *o = norm([v[0][l], v[1][l], v[2][l]]);
+    }
+    out
+}
+
+/// `−v` per lane.
+#[inline(always)]
+fn negated(v: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
+    let mut out = *v;
+    for x in out.iter_mut().flatten() {
+        *x = -*x;
+    }
+    out
+}
+
 #[inline]
 fn offset_by(o: usize, d: [isize; 3], sy: usize, sz: usize) -> usize {
     (o as isize + d[0] + d[1] * sy as isize + d[2] * sz as isize) as usize
@@ -499,15 +519,11 @@ impl Ctx<'_> {
                 delta[i][l] = dl[i];
             }
         }
-        let minus = delta.map(|d| d.map(|x| -x));
         let (c, a) = (
             interpolate_gradient4(g, q, &delta),
-            interpolate_gradient4(g, q, &minus),
+            interpolate_gradient4(g, q, &negated(&delta)),
         );
-        let norm4 = |v: [[f64; 4]; 3]| -> [f64; 4] {
-            std::array::from_fn(|l| norm([v[0][l], v[1][l], v[2][l]]))
-        };
-        (m, norm4(a), norm4(c))
+        (m, norm4(&a), norm4(&c))
     }
 
     /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels of one plane (`q`, offsets in the
@@ -521,17 +537,12 @@ impl Ctx<'_> {
                 delta[i][l] = dl[i];
             }
         }
-        let minus = delta.map(|d| d.map(|x| -x));
         let (c, a) = (
             interpolate_gradient_cubic4(g, q, &delta),
-            interpolate_gradient_cubic4(g, q, &minus),
+            interpolate_gradient_cubic4(g, q, &negated(&delta)),
         );
-        std::array::from_fn(|l| {
-            (
-                norm([a[0][l], a[1][l], a[2][l]]),
-                norm([c[0][l], c[1][l], c[2][l]]),
-            )
-        })
+        let (a, c) = (norm4(&a), norm4(&c));
+        [(a[0], c[0]), (a[1], c[1]), (a[2], c[2]), (a[3], c[3])]
     }
 
     #[inline]

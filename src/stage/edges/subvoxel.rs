@@ -101,37 +101,50 @@ pub fn interpolate_gradient4(g: &Around, q: [u32; 4], delta: &[[f64; 4]; 3]) -> 
         p0[l] = g.offset_from(q[l], b);
         p1[l] = g.offset_from(q[l], [b[0], b[1], b[2] + 1]);
     }
-    let sy = g.sy;
-    let comp = |a: &[f32]| -> [f64; 4] {
-        let mut c = [[0.0f64; 4]; 8];
-        for l in 0..4 {
-            let (r0, r1) = (&a[p0[l]..p0[l] + sy + 2], &a[p1[l]..p1[l] + sy + 2]);
-            c[0][l] = r0[0] as f64;
-            c[1][l] = r0[1] as f64;
-            c[2][l] = r0[sy] as f64;
-            c[3][l] = r0[sy + 1] as f64;
-            c[4][l] = r1[0] as f64;
-            c[5][l] = r1[1] as f64;
-            c[6][l] = r1[sy] as f64;
-            c[7][l] = r1[sy + 1] as f64;
-        }
-        let mut out = [0.0f64; 4];
-        for l in 0..4 {
-            let y0 = lerp(
-                lerp(c[0][l], c[1][l], f[0][l]),
-                lerp(c[2][l], c[3][l], f[0][l]),
-                f[1][l],
-            );
-            let y1 = lerp(
-                lerp(c[4][l], c[5][l], f[0][l]),
-                lerp(c[6][l], c[7][l], f[0][l]),
-                f[1][l],
-            );
-            out[l] = lerp(y0, y1, f[2][l]);
-        }
-        out
-    };
-    [comp(g.gx), comp(g.gy), comp(g.gz)]
+    [
+        trilinear4(g.gx, &p0, &p1, g.sy, &f),
+        trilinear4(g.gy, &p0, &p1, g.sy, &f),
+        trilinear4(g.gz, &p0, &p1, g.sy, &f),
+    ]
+}
+
+/// [`trilinear_in`] per lane.
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn trilinear4(
+    a: &[f32],
+    p0: &[usize; 4],
+    p1: &[usize; 4],
+    sy: usize,
+    f: &[[f64; 4]; 3],
+) -> [f64; 4] {
+    let mut c = [[0.0f64; 4]; 8];
+    for l in 0..4 {
+        let (r0, r1) = (&a[p0[l]..p0[l] + sy + 2], &a[p1[l]..p1[l] + sy + 2]);
+        c[0][l] = r0[0] as f64;
+        c[1][l] = r0[1] as f64;
+        c[2][l] = r0[sy] as f64;
+        c[3][l] = r0[sy + 1] as f64;
+        c[4][l] = r1[0] as f64;
+        c[5][l] = r1[1] as f64;
+        c[6][l] = r1[sy] as f64;
+        c[7][l] = r1[sy + 1] as f64;
+    }
+    let mut out = [0.0f64; 4];
+    for l in 0..4 {
+        let y0 = lerp(
+            lerp(c[0][l], c[1][l], f[0][l]),
+            lerp(c[2][l], c[3][l], f[0][l]),
+            f[1][l],
+        );
+        let y1 = lerp(
+            lerp(c[4][l], c[5][l], f[0][l]),
+            lerp(c[6][l], c[7][l], f[0][l]),
+            f[1][l],
+        );
+        out[l] = lerp(y0, y1, f[2][l]);
+    }
+    out
 }
 
 /// Index into a 3×3×3 block (offsets −1..=1, x fastest) of the corner `d` of a cell.
