@@ -1,8 +1,8 @@
 //! Derivatives at grid points, in physical units (METHOD.md Step 1 and "Numerics"):
-//! the gradient `g` by central differences (the flat pass every voxel goes through), the
-//! Hessian `H = ∇g` by central differences of `g`, hence `φ = eᵀHe`, and the fourth-order
-//! gradient the default normals use. Each reads a [`Field`] at a flat offset with
-//! precomputed strides; the callers guarantee the stencil lies inside.
+//! the gradient `g` by central differences (the sweep every voxel goes through,
+//! [`GradientRing`]), the Hessian `H = ∇g` by central differences of `g`, hence
+//! `φ = eᵀHe`, and the fourth-order gradient the default normals use. Each reads a [`Field`]
+//! at a flat offset with precomputed strides; the callers guarantee the stencil lies inside.
 
 use crate::grid::Extent;
 

@@ -18,14 +18,18 @@
 //!
 //! Per brick:
 //! 1. optional pre-smoothing ([`smooth`], `--smooth SIGMA`);
-//! 2. the flat pass: `g` by central differences in physical units on the core grown by two
-//!    voxels (the reach of Catmull-Rom and of the blur profile), and the list of core voxels
+//! 2. the sweep, plane by plane in `z`: `g` by central differences in physical units on the
+//!    core grown by two voxels (the reach of Catmull-Rom and of the blur profile), held in a
+//!    ring of five planes ([`derivatives::GradientRing`]), and the core voxels of each plane
 //!    with `|g| > floor` — the only per-voxel work;
-//! 3. non-maximum suppression at those voxels: `u± = v ± t·e(v)`, `t = d/max|e_i|`, the
-//!    gradient *vectors* trilinearly interpolated at `u±`, then their norms;
+//! 3. as soon as the plane above is computed, non-maximum suppression at those voxels:
+//!    `u± = v ± t·e(v)`, `t = d/max|e_i|`, the gradient *vectors* trilinearly interpolated at
+//!    `u±`, then their norms (four voxels at a time, lane by lane);
 //! 4. optionally ([`Prune`]) the local components the hysteresis would drop are dropped;
-//! 5. at the remaining maxima only: the sub-voxel point ([`Subvoxel`]), the normal
-//!    ([`Normals`]), the blur estimate ([`sigma::invert_profile`]).
+//! 5. at the remaining maxima only, the ring swept again up through the brick: the sub-voxel
+//!    point ([`Subvoxel`]), the normal ([`Normals`]), the blur estimate
+//!    ([`sigma::invert_profile`]). The survey, which prunes nothing, does this in the first
+//!    sweep, two planes behind.
 //!
 //! The default numerics go beyond both the paper and METHOD.md's "Numerics" (measured in
 //! `tests/edges.rs`): the point is the maximum of the Gaussian through `|g(u−)|, |g(v)|,
@@ -362,8 +366,9 @@ impl PhiCache<'_> {
     }
 }
 
-/// The non-maximum suppression's test: `|g(v)| > |g(u+)|` and `|g(v)| > |g(u−)|` (with a
-/// NaN `|g(u+)|` not a reason to reject, as in [`Ctx::maximum`], which tests it first).
+/// The non-maximum suppression's test, `|g(v)| > |g(u+)|` and `|g(v)| > |g(u−)|`, in the
+/// order [`Ctx::maximum`] makes it: rejected if `m ≤ c`, else kept if `m > a` (so that a NaN
+/// `c` is no reason to reject there either).
 #[inline]
 fn is_maximum(m: f64, a: f64, c: f64) -> bool {
     if m <= c { false } else { m > a }
@@ -434,7 +439,7 @@ pub struct Survey {
     pub stats: EdgeStats,
 }
 
-/// The survey pass, run before the thresholds are known: the flat pass with the histogram,
+/// The survey pass, run before the thresholds are known: the sweep with the histogram,
 /// the non-maximum suppression above the blur floor, and the sub-voxel work only at the
 /// points sampled for the blur — a small fraction of [`detect`]'s cost.
 pub fn survey(
