@@ -1,8 +1,8 @@
 //! Derivatives at grid points, in physical units (METHOD.md Step 1 and "Numerics"):
-//! the gradient `g` by central differences (the flat pass every voxel goes through), the
-//! Hessian `H = ∇g` by central differences of `g`, hence `φ = eᵀHe`, and the fourth-order
-//! gradient the default normals use. Each reads a [`Field`] at a flat offset with
-//! precomputed strides; the callers guarantee the stencil lies inside.
+//! the gradient `g` by central differences (the sweep every voxel goes through,
+//! [`GradientRing`]), the Hessian `H = ∇g` by central differences of `g`, hence
+//! `φ = eᵀHe`, and the fourth-order gradient the default normals use. Each reads a [`Field`]
+//! at a flat offset with precomputed strides; the callers guarantee the stencil lies inside.
 
 use crate::grid::Extent;
 
@@ -291,6 +291,14 @@ impl Around<'_> {
     #[inline]
     pub fn offset(&self, d: [isize; 3]) -> usize {
         (self.plane[(d[2] + 2) as usize] as isize + d[0] + d[1] * self.sy as isize) as usize
+    }
+
+    /// The array offset of `v + q + d`, `q` an in-plane offset (this the gradient around
+    /// the plane's origin).
+    #[inline]
+    pub fn offset_from(&self, q: u32, d: [isize; 3]) -> usize {
+        ((self.plane[(d[2] + 2) as usize] + q as usize) as isize + d[0] + d[1] * self.sy as isize)
+            as usize
     }
 
     /// `g(v + d)`.
