@@ -250,7 +250,7 @@ impl Driver {
         let (free_tx, free_rx) = unbounded::<Vec<f32>>();
         let load = |brick: Brick| -> Result<BrickData, E> {
             let mut values = free_rx.try_recv().unwrap_or_default();
-            values.clear();
+            // `read_box` writes every entry: only a grown buffer needs filling first.
             values.resize(brick.sample.len() as usize, 0.0);
             volume.read_box(&brick.sample, &mut values);
             Ok(BrickData { brick, values })

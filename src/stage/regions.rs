@@ -106,8 +106,9 @@ pub struct RegionBrick {
 impl RegionBrick {
     /// Heap bytes held.
     pub fn heap_bytes(&self) -> u64 {
-        (self.votes.capacity() * 8 + self.value_sum.capacity() * 8 + self.value_count.capacity() * 8)
-            as u64
+        (self.votes.capacity() * 8
+            + self.value_sum.capacity() * 8
+            + self.value_count.capacity() * 8) as u64
             + self.labels.heap_bytes()
     }
 }

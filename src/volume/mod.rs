@@ -57,7 +57,8 @@ pub trait Volume: Send + Sync {
 
     /// Fills `out` (length `ext.len()`, x fastest) with the voxels of `ext` as f32. `ext` may
     /// reach outside the volume: such voxels take the value of the nearest voxel inside
-    /// (edge replication, METHOD.md "Bricks").
+    /// (edge replication, METHOD.md "Bricks"). Every entry of `out` is written (callers
+    /// reuse buffers without clearing them).
     fn read_box(&self, ext: &Extent, out: &mut [f32]);
 }
 
