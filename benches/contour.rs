@@ -110,16 +110,26 @@ fn bench(c: &mut Criterion) {
     let values = vec![0f32; voxels as usize];
     let material_values = [1000.0, 12000.0, 30000.0];
 
-    // One pass outside criterion, for the figures and the inputs of the later steps.
+    // Passes outside criterion, for the figures (the fastest of five, thread CPU time)
+    // and the inputs of the later steps.
     let mvs = |t: f64| voxels as f64 / t * 1e-6;
-    let t0 = cpu_seconds();
-    let f = implicit::evaluate(points.clone(), &volume, &params);
-    let raw = f.labels();
-    let t_eval = cpu_seconds() - t0;
-    drop(f);
-    let t0 = cpu_seconds();
+    let fastest = |f: &mut dyn FnMut()| {
+        (0..5)
+            .map(|_| {
+                let t0 = cpu_seconds();
+                f();
+                cpu_seconds() - t0
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let raw = implicit::evaluate(points.clone(), &volume, &params).labels();
+    let t_eval = fastest(&mut || {
+        std::hint::black_box(implicit::evaluate(points.clone(), &volume, &params).labels());
+    });
     let r = regions::local_regions(&volume, &raw, &values, 3);
-    let t_regions = cpu_seconds() - t0;
+    let t_regions = fastest(&mut || {
+        std::hint::black_box(regions::local_regions(&volume, &raw, &values, 3));
+    });
     let bricks = vec![r];
     let resolved = regions::resolve(&grid, &bricks, &material_values);
     let labels = regions::final_labels(&grid, &bricks, &resolved, &volume);
@@ -130,11 +140,16 @@ fn bench(c: &mut Criterion) {
     let fext = contour::field_extent(&volume, DIMS);
     let cparams = ContourParams::default();
     let mut scratch = ContourScratch::default();
-    let t0 = cpu_seconds();
     let field = LazyImplicit::new(points.clone(), &fext, &params);
     let out = contour::contour_brick(&volume, DIMS, &lb, &field, &cparams, &mut scratch)
         .expect("the brick is the volume");
-    let t_contour = cpu_seconds() - t0;
+    let t_contour = fastest(&mut || {
+        let field = LazyImplicit::new(points.clone(), &fext, &params);
+        std::hint::black_box(
+            contour::contour_brick(&volume, DIMS, &lb, &field, &cparams, &mut scratch)
+                .expect("the brick is the volume"),
+        );
+    });
     eprintln!(
         "contour bench: {} oriented points, {} runs, {} crossings, {:?} values (scattered, gathered), {} quads; \
          CPU: evaluate+labels {:.1}, local_regions {:.1}, lazy+contour {:.1} MVoxel/s",

@@ -78,6 +78,12 @@
 //! owned by the core need the four cells around each edge, from `core.min − 1`; so labels
 //! are read over `core` grown by [`LABEL_HALO`] = 1 on every side ([`label_extent`]),
 //! and `f_j` at the grid points of owned cells ([`field_extent`]).
+//!
+//! **Cost.** A brick's work follows its interfaces, not its volume: cells and edges with a
+//! label change are found by comparing whole rows of labels, only those cells get a
+//! topology (indexed densely, the index cleared entry by entry between bricks), and before
+//! any crossing is computed the field is told every grid point whose `f` will be read
+//! ([`ImplicitField::prepare`]), so a lazily evaluated field can evaluate them in one pass.
 
 use std::sync::LazyLock;
 

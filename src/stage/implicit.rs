@@ -115,14 +115,14 @@ struct Site {
 }
 
 /// The grid points `[x0, x1) ⊆ [lo, hi)` of a row that may lie within `R` of site `s`, where
-/// `room = R² − dy² − dz²` (physical) is left for `dx²`: a point or two of slack on either
-/// side (truncation, not `floor`, which is a library call here), the exact test is the
-/// caller's.
+/// `room = R² − dy² − dz²` (physical) is left for `dx²`: `[⌈pos − h⌉ − 1, ⌊pos + h⌋ + 2)`,
+/// a point of slack for rounding, by truncation (`trunc v ≤ ⌈v⌉` and `trunc v ≥ ⌊v⌋` for
+/// either sign; `floor` is a library call here). The exact test is the caller's.
 #[inline]
 fn row_span(s: &Site, lo: i64, hi: i64, room: f64, sp: f64) -> (i64, i64) {
     let h = room.max(0.0).sqrt() / sp;
-    let x0 = ((s.pos[0] - h) as i64 - 2).max(lo);
-    let x1 = ((s.pos[0] + h) as i64 + 3).min(hi);
+    let x0 = ((s.pos[0] - h) as i64 - 1).max(lo);
+    let x1 = ((s.pos[0] + h) as i64 + 2).min(hi);
     (x0, x1.max(x0))
 }
 
@@ -751,6 +751,9 @@ impl LazyImplicit {
     /// [`evaluate`], without its work at every other grid point.
     pub fn evaluate_at(&self, points: &[[i64; 3]]) {
         let n = self.params.n_materials;
+        if n == 0 {
+            return;
+        }
         let mut guard = self.cache.borrow_mut();
         let c = &mut *guard;
         c.pending.clear();
