@@ -1,9 +1,9 @@
-//! Step 1 speed on a real volume (issue 3): METHOD.md Step 1 exactly as
-//! `pipeline::extract::edges_and_labels` runs it — the survey over every brick, the blur and
-//! the thresholds, `detect` with pruning, the hysteresis across bricks — through
-//! `Driver::map_bricks` on the memory-mapped volume, and in the same run two baselines over
-//! the same driver and bricks: a read-only pass (the reader thread's `read_box` alone) and a
-//! plain gradient-magnitude pass (central differences, `|g|` per core voxel, summed).
+//! Step 1 speed on a real volume (issue 3): METHOD.md Step 1 exactly as `ctmesh extract`
+//! runs it — `pipeline::extract::step1`: the survey, the blur and the thresholds, `detect`
+//! with pruning and each brick's local hysteresis, the hysteresis across bricks — on the
+//! memory-mapped volume, and in the same run two baselines over the same driver and bricks:
+//! a read-only pass (the reader thread's `read_box` alone) and a plain gradient-magnitude
+//! pass (central differences, `|g|` per core voxel, summed).
 //!
 //! Prints, per pass, the best wall time of `--repeat` runs, MVoxel/s, the gradient pass's
 //! time over Step 1's (the ratio the issue asks for), peak RSS (VmHWM, reset before each
@@ -12,12 +12,7 @@
 //! faster build can be checked for bit-identical output.
 //!
 //!     cargo bench --bench step1 -- VOLUME [-m NAME=VALUE+-TOL ...] [--threads N]
-//!         [--brick N|X,Y,Z] [--repeat N] [--step1-only] [--proposed] [--survey-every K]
-//!         [--blur-every K]
-//!
-//! `--proposed` runs the driver changes that leave every result as it is (the hysteresis's
-//! local step on the workers, the kept points merged by a stable sort); `--survey-every`
-//! and `--blur-every` thin the survey, which may move the thresholds (the digest tells).
+//!         [--brick N|X,Y,Z] [--repeat N] [--step1-only]
 //!
 //! `VOLUME` may also come from `CTMESH_BENCH_VOLUME`; without `-m` the materials are read
 //! from the `flags` of the phantom's truth file beside it (`NAME.truth.json`).
@@ -30,16 +25,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
-use ctmesh::config::parse_triple;
-use ctmesh::grid::{BrickGrid, global_coord};
-use ctmesh::materials;
-use ctmesh::pipeline::extract::ExtractError;
+use clap::Parser;
+use ctmesh::cli::{Cli, Command};
+use ctmesh::config::{ExtractConfig, parse_triple};
+use ctmesh::grid::BrickGrid;
+use ctmesh::pipeline::extract::{self, EdgeReport, ExtractError};
 use ctmesh::pipeline::{BrickData, Driver, Memory, Progress};
-use ctmesh::stage::edges::{
-    self, BlurSample, BrickEdges, EdgeParams, EdgePoint, EdgeScratch, EdgeStats, GradientHistogram,
-    Prune, Thresholds,
-};
-use ctmesh::stage::hysteresis;
+use ctmesh::stage::edges::{self, EdgeParams, EdgePoint};
 use ctmesh::volume::{self, OpenOptions, Volume};
 
 struct Args {
@@ -50,7 +42,6 @@ struct Args {
     repeat: usize,
     /// Step 1 only, no baselines (for profiling).
     step1_only: bool,
-    variant: Variant,
 }
 
 fn parse_args() -> Result<Args> {
@@ -60,11 +51,6 @@ fn parse_args() -> Result<Args> {
     let mut brick = ctmesh::config::DEFAULT_BRICK;
     let mut repeat = 3;
     let mut step1_only = false;
-    let mut variant = Variant {
-        proposed: false,
-        survey_every: 1,
-        blur_every: edges::BLUR_EVERY,
-    };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
         let mut value = |flag: &str| it.next().ok_or_else(|| anyhow!("{flag}: expected a value"));
@@ -93,23 +79,6 @@ fn parse_args() -> Result<Args> {
                 repeat = repeat.max(1);
             }
             "--step1-only" => step1_only = true,
-            "--proposed" => variant.proposed = true,
-            "--blur-every" => {
-                variant.blur_every = value("--blur-every")?
-                    .parse()
-                    .map_err(|_| anyhow!("--blur-every: expected a positive integer"))?;
-                if variant.blur_every == 0 {
-                    bail!("--blur-every: expected at least 1");
-                }
-            }
-            "--survey-every" => {
-                variant.survey_every = value("--survey-every")?
-                    .parse()
-                    .map_err(|_| anyhow!("--survey-every: expected a positive integer"))?;
-                if variant.survey_every == 0 {
-                    bail!("--survey-every: expected at least 1");
-                }
-            }
             s if s.starts_with('-') => bail!("unknown option {s}"),
             s => volume = Some(PathBuf::from(s)),
         }
@@ -127,7 +96,6 @@ fn parse_args() -> Result<Args> {
         brick,
         repeat,
         step1_only,
-        variant,
     })
 }
 
@@ -318,190 +286,20 @@ fn gradient_magnitude(volume: &dyn Volume, grid: &BrickGrid, driver: &Driver) ->
 
 /// What Step 1 produced and how long each part took.
 struct Step1 {
-    survey: f64,
-    detect: f64,
-    hysteresis: f64,
-    /// The hysteresis's local components, resolve, keep, sort, per-brick lists.
-    hysteresis_parts: [f64; 5],
-    sigma: Option<f64>,
-    t_high: f64,
-    t_low: f64,
-    candidates: u64,
-    blur_samples: usize,
-    survey_stats: EdgeStats,
-    detect_stats: EdgeStats,
+    /// Survey, detection, hysteresis across bricks (wall seconds).
+    seconds: [f64; 3],
+    report: EdgeReport,
     points: Vec<EdgePoint>,
 }
 
-/// Step 1 as `edges_and_labels` runs it (phase 1a survey, global thresholds, phase 1b
-/// detect with pruning, global hysteresis), with the same calls in the same order.
-/// `proposed`: the hysteresis's local step on the workers beside `detect`, the kept points
-/// gathered into a vector of the right size and merged by a stable sort (which finds the
-/// bricks' sorted runs) — changes to `edges_and_labels` that leave every result as it is.
-/// `survey_every`: [`EdgeParams::survey_every`] (1: every plane, as `edges_and_labels`).
-/// Both options of the survey change its blur samples and histogram, so possibly the
-/// thresholds and the kept points; the digest tells.
-#[derive(Clone, Copy)]
-struct Variant {
-    proposed: bool,
-    survey_every: u64,
-    /// [`EdgeParams::blur_every`] of the survey (`BLUR_EVERY`, as `edges_and_labels`).
-    blur_every: u64,
-}
-
-fn step1(
-    volume: &dyn Volume,
-    values: &[f64],
-    brick: [u64; 3],
-    driver: &Driver,
-    variant: Variant,
-) -> Result<Step1> {
-    let info = volume.info().clone();
-    let mut params = EdgeParams::new(info.dims, info.spacing);
-    params.survey_every = variant.survey_every;
-    params.blur_every = variant.blur_every;
-    let (_, blur_floor) = edges::estimation_floors(values, info.spacing)?;
-    params.blur_floor = blur_floor as f32;
-
-    let (mut survey_stats, mut detect_stats) = (EdgeStats::default(), EdgeStats::default());
-    let add = |a: &mut EdgeStats, b: &EdgeStats| {
-        a.candidates += b.candidates;
-        a.maxima += b.maxima;
-        a.pruned += b.pruned;
-        a.fallbacks += b.fallbacks;
-    };
-    let t0 = Instant::now();
-    let grid = BrickGrid::new(info.dims, brick, edges::halo(&params));
-    let mut samples: Vec<BlurSample> = Vec::new();
-    let mut gradients = GradientHistogram::default();
-    driver.map_bricks(
-        "survey",
-        volume,
-        &grid,
-        |b: &BrickData, scratch: &mut EdgeScratch| {
-            edges::survey(&b.values, &b.brick.sample, &b.brick.core, &params, scratch)
-        },
-        |_, s| {
-            add(&mut survey_stats, &s.stats);
-            samples.extend(s.blur);
-            gradients.merge(&s.histogram);
-            Ok(())
-        },
-    )?;
-    let (sigma, rule) = match edges::estimate_blur(&samples, values, info.spacing)? {
-        Some(est) => (Some(est.sigma), Thresholds::Blur { sigma: est.sigma }),
-        None => (None, Thresholds::Paper),
-    };
-    let (t_high, t_low) = match rule {
-        Thresholds::Paper => edges::thresholds(values, info.spacing, rule)?,
-        Thresholds::Blur { sigma } => {
-            let d = edges::data_thresholds(values, info.spacing, sigma, &gradients)?;
-            (d.high, d.low)
-        }
-    };
-    let survey = t0.elapsed().as_secs_f64();
-    let blur_samples = samples.len();
-    drop(samples);
-
-    let t0 = Instant::now();
-    params.blur_every = 0;
-    params.prune = Some(Prune { t_low, t_high });
-    let mut bricks: Vec<BrickEdges> = Vec::with_capacity(grid.len() as usize);
-    let mut labelled = Vec::with_capacity(grid.len() as usize);
-    driver.map_bricks(
-        "edges",
-        volume,
-        &grid,
-        |b: &BrickData, scratch: &mut EdgeScratch| {
-            let e = edges::detect(
-                &b.values,
-                &b.brick.sample,
-                &b.brick.core,
-                &params,
-                t_low as f32,
-                scratch,
-            )?;
-            let local = variant
-                .proposed
-                .then(|| hysteresis::local_components(&e, t_low, t_high));
-            Ok::<_, ExtractError>((e, local))
-        },
-        |_, (e, local)| {
-            add(&mut detect_stats, &e.stats);
-            bricks.push(e);
-            labelled.extend(local);
-            Ok(())
-        },
-    )?;
-    let candidates = bricks.iter().map(|b| b.points.len() as u64).sum();
-    let detect = t0.elapsed().as_secs_f64();
-
-    let t0 = Instant::now();
-    let (locals, seams): (Vec<_>, Vec<_>) = if variant.proposed {
-        labelled.into_iter().unzip()
-    } else {
-        bricks
-            .iter()
-            .map(|b| hysteresis::local_components(b, t_low, t_high))
-            .unzip()
-    };
-    let t_local = t0.elapsed().as_secs_f64();
-    let resolved = hysteresis::resolve(&grid, &seams)?;
-    drop(seams);
-    let t_resolve = t0.elapsed().as_secs_f64();
-    let mut points: Vec<EdgePoint> = if variant.proposed {
-        let kept: Vec<Vec<bool>> = locals
-            .iter()
-            .zip(&resolved)
-            .map(|(l, r)| l.kept_points(r))
-            .collect();
-        let n = kept.iter().flatten().filter(|&&k| k).count();
-        let mut points = Vec::with_capacity(n);
-        for (b, k) in bricks.iter().zip(&kept) {
-            points.extend(b.points.iter().zip(k).filter(|(_, k)| **k).map(|(p, _)| *p));
-        }
-        points
-    } else {
-        bricks
-            .iter()
-            .zip(&locals)
-            .zip(&resolved)
-            .flat_map(|((b, l), r)| hysteresis::keep(b, l, r))
-            .collect()
-    };
-    drop((bricks, locals, resolved));
-    let t_keep = t0.elapsed().as_secs_f64();
-    if variant.proposed {
-        points.sort_by_key(|e| e.index);
-    } else {
-        points.sort_unstable_by_key(|e| e.index);
-    }
-    let t_sort = t0.elapsed().as_secs_f64();
-    let mut by_brick: Vec<Vec<u32>> = vec![Vec::new(); grid.len() as usize];
-    for (k, e) in points.iter().enumerate() {
-        by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
-    }
-    let hysteresis = t0.elapsed().as_secs_f64();
-    let hysteresis_parts = [
-        t_local,
-        t_resolve - t_local,
-        t_keep - t_resolve,
-        t_sort - t_keep,
-        hysteresis - t_sort,
-    ];
+/// `pipeline::extract::step1`, as `ctmesh extract` calls it (no work folder).
+fn step1(volume: &dyn Volume, cfg: &ExtractConfig, driver: &Driver) -> Result<Step1> {
+    let mut report = EdgeReport::default();
+    let s = extract::step1(cfg, volume, driver, None, &mut report)?;
     Ok(Step1 {
-        survey,
-        detect,
-        hysteresis,
-        hysteresis_parts,
-        sigma,
-        t_high,
-        t_low,
-        candidates,
-        blur_samples,
-        survey_stats,
-        detect_stats,
-        points,
+        seconds: s.seconds,
+        report,
+        points: s.points.to_vec(),
     })
 }
 
@@ -530,13 +328,28 @@ fn mb(b: u64) -> f64 {
 
 fn main() -> Result<()> {
     let args = parse_args()?;
-    let ms = args
-        .materials
-        .iter()
-        .map(|m| materials::parse_flag(m))
-        .collect::<Result<Vec<_>, _>>()?;
-    materials::validate(&ms)?;
-    let values: Vec<f64> = ms.iter().map(|m| m.value).collect();
+    // The job as `ctmesh extract VOLUME -m … --brick … --threads …` would configure it.
+    let mut argv: Vec<String> = vec![
+        "ctmesh".into(),
+        "extract".into(),
+        args.volume.display().to_string(),
+    ];
+    for m in &args.materials {
+        argv.extend(["-m".to_string(), m.clone()]);
+    }
+    let unused = std::env::temp_dir().join("ctmesh-step1-bench.ply");
+    argv.extend([
+        "--edge-points".to_string(),
+        unused.display().to_string(),
+        "--brick".to_string(),
+        args.brick.map(|v| v.to_string()).join(","),
+        "--threads".to_string(),
+        args.threads.to_string(),
+    ]);
+    let Command::Extract(a) = Cli::try_parse_from(argv)?.command else {
+        bail!("not an extract command")
+    };
+    let cfg = ExtractConfig::from_args(&a)?;
     let vol = volume::open(&args.volume, &OpenOptions::default())?;
     let info = vol.info().clone();
     let driver = Driver::new(args.threads, Progress::quiet())?;
@@ -546,7 +359,7 @@ fn main() -> Result<()> {
     let mvs = |s: f64| voxels as f64 / s / 1e6;
     println!(
         "step1 bench: {} ({:?} {}, {:.1} MVoxel), {} threads on {} cores, brick {:?}, halo {}, \
-         {} bricks, best of {}{}{}{}",
+         {} bricks, best of {}",
         args.volume.display(),
         info.dims,
         info.dtype,
@@ -557,21 +370,6 @@ fn main() -> Result<()> {
         halo[0],
         grid.len(),
         args.repeat,
-        if args.variant.proposed {
-            ", proposed driver changes"
-        } else {
-            ""
-        },
-        if args.variant.survey_every > 1 {
-            format!(", survey of one slab in {}", args.variant.survey_every)
-        } else {
-            String::new()
-        },
-        if args.variant.blur_every != edges::BLUR_EVERY {
-            format!(", blur sample of one point in {}", args.variant.blur_every)
-        } else {
-            String::new()
-        }
     );
     if !reset_peak_rss() {
         println!("(VmHWM cannot be reset here: peak RSS is the process's so far)");
@@ -608,7 +406,6 @@ fn main() -> Result<()> {
     drop(buf);
     let (mut read, mut grad, mut s1) = (None, None, None);
     let mut parts = [f64::INFINITY; 3];
-    let mut hparts = [f64::INFINITY; 5];
     let mut last = None;
     let mut check = 0.0;
     for _ in 0..args.repeat {
@@ -619,12 +416,9 @@ fn main() -> Result<()> {
             check = c;
             grad = Some(m.best(grad));
         }
-        let (m, r) = measure(|| step1(&vol, &values, args.brick, &driver, args.variant))?;
+        let (m, r) = measure(|| step1(&vol, &cfg, &driver))?;
         s1 = Some(m.best(s1));
-        for (p, t) in parts.iter_mut().zip([r.survey, r.detect, r.hysteresis]) {
-            *p = p.min(t);
-        }
-        for (p, t) in hparts.iter_mut().zip(r.hysteresis_parts) {
+        for (p, t) in parts.iter_mut().zip(r.seconds) {
             *p = p.min(t);
         }
         last = Some(r);
@@ -650,17 +444,12 @@ fn main() -> Result<()> {
     line("step 1", &s1);
     println!(
         "step 1 parts (best): survey {:.3} s ({:.1} MVoxel/s), detect {:.3} s ({:.1} MVoxel/s), \
-         hysteresis {:.3} s (local {:.3}, resolve {:.3}, keep {:.3}, sort {:.3}, per brick {:.3})",
+         hysteresis {:.3} s",
         parts[0],
         mvs(parts[0]),
         parts[1],
         mvs(parts[1]),
         parts[2],
-        hparts[0],
-        hparts[1],
-        hparts[2],
-        hparts[3],
-        hparts[4]
     );
     if let (Some(read), Some(grad)) = (read, grad) {
         println!(
@@ -672,18 +461,15 @@ fn main() -> Result<()> {
             read.cpu / s1.cpu
         );
     }
-    let (a, b) = (&r.survey_stats, &r.detect_stats);
-    println!(
-        "survey: {} candidates, {} sampled maxima, {} blur samples; detect: {} candidates, \
-         {} maxima, {} pruned, {} fallbacks",
-        a.candidates, a.maxima, r.blur_samples, b.candidates, b.maxima, b.pruned, b.fallbacks
-    );
+    println!("blur: {}", r.report.sigma_source);
     println!(
         "result: σ {} voxels, T_high {:.4}, T_low {:.4}, {} candidates, {} kept, digest {:016x}{}",
-        r.sigma.map_or("-".to_string(), |s| format!("{s:.4}")),
-        r.t_high,
-        r.t_low,
-        r.candidates,
+        r.report
+            .sigma_voxels
+            .map_or("-".to_string(), |s| format!("{s:.4}")),
+        r.report.t_high,
+        r.report.t_low,
+        r.report.candidates,
         r.points.len(),
         digest(&r.points),
         grad.map_or(String::new(), |_| format!(" (gradient sum {check:.6e})"))

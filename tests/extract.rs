@@ -228,3 +228,53 @@ fn json_progress_lines_parse_and_every_stage_reaches_its_total() {
     }
     assert_eq!(last["edges"].1, 3 * 3 * 3, "40×36×34 in 16³ bricks");
 }
+
+/// The survey looks at one 16-plane slab in four first (`extract::SURVEY_EVERY`); a part
+/// that lies wholly in the slabs it leaves out must be found by the survey of the rest,
+/// with the blur estimated as well as from every plane.
+#[test]
+fn a_part_the_first_survey_misses_is_found_by_the_second() {
+    // Radius 15 about z ≈ 99.5: planes 84–115, in slabs 5–7; the first survey reads
+    // slabs 0, 4 and 8 (planes 0–15, 64–79, 128–143).
+    let case = phantom("sphere", Some([48, 48, 200]), Some(1.2), None);
+    let mut args: Vec<String> = vec!["extract".into(), case.volume.display().to_string()];
+    args.extend(case.flags.iter().cloned());
+    let pts = case.path("e.ply");
+    args.extend([
+        "--edge-points".into(),
+        pts.display().to_string(),
+        "--progress".into(),
+        "json".into(),
+    ]);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, _, err) = ctmesh(&refs);
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<serde_json::Value> = err
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let done = |stage: &str| {
+        lines
+            .iter()
+            .any(|v| v["stage"] == stage && v["done"] == v["total"])
+    };
+    assert!(done("survey") && done("survey-rest"), "{err}");
+    let msg = lines
+        .iter()
+        .filter_map(|v| v["message"].as_str())
+        .find(|m| m.starts_with("edges: blur "))
+        .expect("the edges message");
+    let sigma: f64 = msg["edges: blur ".len()..]
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    // The field's blur is the PSF (no pre-smoothing).
+    assert!(
+        (sigma / 1.2 - 1.0).abs() < 0.15,
+        "σ {sigma} for PSF 1.2: {msg}"
+    );
+    let points = ctmesh::mesh::points::read_points(&pts).unwrap();
+    assert!(points.len() > 2500, "{} edge-points", points.len());
+}

@@ -180,41 +180,116 @@ pub fn edges_and_labels(
     edges_and_labels_in(cfg, volume, driver, None)
 }
 
-/// [`edges_and_labels`] in a job's work folder: finished units are saved there, and those
-/// an earlier run saved are taken instead of being redone.
-pub fn edges_and_labels_in(
+/// Step 1 as a job runs it: the kept edge-points in global voxel-index order, by brick,
+/// with the figures of [`EdgeReport`] it fills (blur, thresholds, counts).
+pub struct Step1 {
+    pub grid: BrickGrid,
+    pub points: Spill<EdgePoint>,
+    /// Per brick of `grid`: the positions in `points` of the points of its core.
+    pub by_brick: Vec<Vec<u32>>,
+    /// Step 1's parameters as phase 1b ran them.
+    pub params: EdgeParams,
+    /// Where the global arrays go: `None` in memory, else this folder's scratch files.
+    pub spill_dir: Option<std::path::PathBuf>,
+    /// Wall seconds of the survey, of the detection and of the hysteresis across bricks.
+    pub seconds: [f64; 3],
+}
+
+/// A survey of one slab in this many ([`EdgeParams::survey_every`]) comes first; the other
+/// slabs are surveyed only when it found fewer than [`SURVEY_MIN_PROFILES`] usable edge
+/// profiles for the blur estimate. The median `|g|` (the noise) and the blur are steady on
+/// a quarter of a large volume; a small part in slabs the first survey left out is found by
+/// the second.
+pub const SURVEY_EVERY: u64 = 4;
+/// See [`SURVEY_EVERY`].
+pub const SURVEY_MIN_PROFILES: usize = 2000;
+
+/// A brick's detected candidates with their local hysteresis components (computed on the
+/// worker while the points are in cache): the checkpoint unit of phase 1b.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct EdgesUnit {
+    edges: BrickEdges,
+    local: hysteresis::LocalComponents,
+    seam: hysteresis::Seam,
+}
+
+/// A brick's candidates waiting for the global hysteresis: in memory, or unit `.1` of a
+/// store of [`EdgesUnit`]s.
+enum HeldEdges {
+    Memory(BrickEdges),
+    Disk(UnitStore, u64),
+    Taken,
+}
+
+impl HeldEdges {
+    /// The candidates, from memory or read back; each is taken once.
+    fn take(&mut self) -> Result<BrickEdges, ExtractError> {
+        match std::mem::replace(self, HeldEdges::Taken) {
+            HeldEdges::Memory(t) => Ok(t),
+            HeldEdges::Disk(store, i) => store
+                .load_required::<EdgesUnit>(i)
+                .map(|u| u.edges)
+                .map_err(|e| ExtractError::Halt(Halt::Checkpoint(e))),
+            HeldEdges::Taken => unreachable!("held candidates are taken once"),
+        }
+    }
+}
+
+/// METHOD.md Step 1 over the bricks: the survey, the blur and the thresholds, the
+/// detection with in-brick pruning, the hysteresis across bricks. Finished units go to
+/// (and come from) `work`'s checkpoints.
+pub fn step1(
     cfg: &ExtractConfig,
     volume: &dyn Volume,
     driver: &Driver,
     work: Option<&WorkDir>,
-) -> Result<EdgeResult, ExtractError> {
+    report: &mut EdgeReport,
+) -> Result<Step1, ExtractError> {
     let info = volume.info().clone();
     let values: Vec<f64> = cfg.materials.iter().map(|m| m.value).collect();
     let mut params = edge_params(cfg, volume);
     let (_, blur_floor) = edges::estimation_floors(&values, info.spacing)?;
     params.blur_floor = blur_floor as f32;
-    let d = params.d();
-    let mut report = EdgeReport::default();
+    let mut seconds = [0.0; 3];
+    let clock = std::time::Instant::now();
 
-    // Phase 1a, the survey: blur samples and the |g| histogram, before any threshold is known.
+    // Phase 1a, the survey: blur samples and the |g| histogram, before any threshold is
+    // known; one slab in SURVEY_EVERY first, the rest only if that found too few profiles.
     let grid = BrickGrid::new(info.dims, cfg.run.brick, edges::halo(&params));
     let mut samples: Vec<BlurSample> = Vec::new();
     let mut gradients = GradientHistogram::default();
-    driver.map_bricks_saved(
-        "survey",
-        volume,
-        &grid,
-        units(work, "survey")?.as_ref(),
-        |b: &BrickData, scratch: &mut EdgeScratch| {
-            edges::survey(&b.values, &b.brick.sample, &b.brick.core, &params, scratch)
-                .map_err(ExtractError::from)
-        },
-        |_, s| {
-            samples.extend(s.blur);
-            gradients.merge(&s.histogram);
-            Ok(())
-        },
-    )?;
+    let estimate = |samples: &[BlurSample]| edges::estimate_blur(samples, &values, info.spacing);
+    for (stage, rest) in [("survey", false), ("survey-rest", true)] {
+        if rest {
+            let enough = match estimate(&samples)? {
+                Some(e) => e.used >= SURVEY_MIN_PROFILES,
+                None => false,
+            };
+            if enough || cfg.psf.is_some() || cfg.paper_thresholds {
+                break;
+            }
+        }
+        let sp = EdgeParams {
+            survey_every: SURVEY_EVERY,
+            survey_rest: rest,
+            ..params.clone()
+        };
+        driver.map_bricks_saved(
+            stage,
+            volume,
+            &grid,
+            units(work, stage)?.as_ref(),
+            |b: &BrickData, scratch: &mut EdgeScratch| {
+                edges::survey(&b.values, &b.brick.sample, &b.brick.core, &sp, scratch)
+                    .map_err(ExtractError::from)
+            },
+            |_, s| {
+                samples.extend(s.blur);
+                gradients.merge(&s.histogram);
+                Ok(())
+            },
+        )?;
+    }
 
     // Global: the blur and the thresholds that follow it.
     let rule = if cfg.paper_thresholds {
@@ -226,7 +301,7 @@ pub fn edges_and_labels_in(
             sigma: edges::field_sigma(psf, cfg.smooth),
         }
     } else {
-        match edges::estimate_blur(&samples, &values, info.spacing)? {
+        match estimate(&samples)? {
             Some(est) => {
                 report.sigma_source = format!("estimated from {} edge profiles", est.used);
                 Thresholds::Blur { sigma: est.sigma }
@@ -250,17 +325,18 @@ pub fn edges_and_labels_in(
     report.t_high = t_high;
     report.t_low = t_low;
     drop(gradients);
+    seconds[0] = clock.elapsed().as_secs_f64();
 
     // Phase 1b: the edge-points above T_low, weak components that cannot reach a strong edge
-    // dropped inside each brick already.
+    // dropped inside each brick already, and each brick's local hysteresis components.
+    // The candidates wait for the global hysteresis in memory while they fit an eighth of
+    // the memory limit, and in the work folder beyond it (in the job's own checkpoint where
+    // there is one); only their components and seams stay in memory.
     params.blur_every = 0;
     params.prune = Some(Prune { t_low, t_high });
-    // The candidates of each brick wait for the hysteresis in memory while they fit an
-    // eighth of the memory limit, and in the work folder beyond it (in the job's own
-    // checkpoint where there is one); only their components and seams stay in memory.
     let edge_units = units(work, "edges")?;
     let share = cfg.run.memory_limit / 8;
-    let mut held: Vec<Held<BrickEdges>> = Vec::with_capacity(grid.len() as usize);
+    let mut held: Vec<HeldEdges> = Vec::with_capacity(grid.len() as usize);
     let (mut locals, mut seams) = (Vec::new(), Vec::new());
     let mut in_memory = 0u64;
     let mut spill: Option<UnitStore> = None;
@@ -270,46 +346,49 @@ pub fn edges_and_labels_in(
         &grid,
         edge_units.as_ref(),
         |b: &BrickData, scratch: &mut EdgeScratch| {
-            edges::detect(
+            let edges = edges::detect(
                 &b.values,
                 &b.brick.sample,
                 &b.brick.core,
                 &params,
                 t_low as f32,
                 scratch,
-            )
-            .map_err(ExtractError::from)
+            )?;
+            let (local, seam) = hysteresis::local_components(&edges, t_low, t_high);
+            Ok::<_, ExtractError>(EdgesUnit { edges, local, seam })
         },
-        |brick, e| {
-            report.candidates += e.points.len() as u64;
-            let (l, seam) = hysteresis::local_components(&e, t_low, t_high);
-            locals.push(l);
-            seams.push(seam);
-            let bytes = (e.points.len() * std::mem::size_of::<EdgePoint>()) as u64;
-            held.push(match work {
-                Some(w) if in_memory + bytes > share => {
-                    let store = match (&edge_units, &spill) {
-                        (Some(s), _) => s.clone(),
-                        (None, Some(s)) => {
-                            s.save(brick.index, &e).map_err(Halt::from)?;
-                            s.clone()
-                        }
-                        (None, None) => {
-                            let s = spill.insert(w.spill("candidates")?);
-                            s.save(brick.index, &e).map_err(Halt::from)?;
-                            s.clone()
-                        }
-                    };
-                    Held::Disk(store, brick.index)
-                }
-                _ => {
-                    in_memory += bytes;
-                    Held::Memory(e)
-                }
-            });
+        |brick, u| {
+            report.candidates += u.edges.points.len() as u64;
+            let bytes = (u.edges.points.len() * std::mem::size_of::<EdgePoint>()) as u64;
+            let keep_in_memory = work.is_none() || in_memory + bytes <= share;
+            let h = if keep_in_memory {
+                in_memory += bytes;
+                locals.push(u.local);
+                seams.push(u.seam);
+                HeldEdges::Memory(u.edges)
+            } else {
+                let store = match (&edge_units, &spill, work) {
+                    (Some(s), _, _) => s.clone(),
+                    (None, Some(s), _) => {
+                        s.save(brick.index, &u).map_err(Halt::from)?;
+                        s.clone()
+                    }
+                    (None, None, Some(w)) => {
+                        let s = spill.insert(w.spill("candidates")?);
+                        s.save(brick.index, &u).map_err(Halt::from)?;
+                        s.clone()
+                    }
+                    (None, None, None) => unreachable!("no work folder keeps all in memory"),
+                };
+                locals.push(u.local);
+                seams.push(u.seam);
+                HeldEdges::Disk(store, brick.index)
+            };
+            held.push(h);
             Ok(())
         },
     )?;
+    seconds[1] = clock.elapsed().as_secs_f64() - seconds[0];
 
     // Global: hysteresis across bricks.
     let resolved = hysteresis::resolve(&grid, &seams)?;
@@ -328,15 +407,6 @@ pub fn edges_and_labels_in(
         Some(w) if report.kept * SPILL_BYTES_PER_POINT > share => Some(w.scratch()),
         _ => None,
     };
-    let spill_err = |e: std::io::Error| {
-        ExtractError::Spill(format!(
-            "cannot make a scratch array in {}: {e}",
-            spill_dir
-                .as_deref()
-                .unwrap_or(std::path::Path::new("."))
-                .display()
-        ))
-    };
     if spill_dir.is_some() {
         driver.progress().message(&format!(
             "the {} edge-points and their offset-points ({:.1} GiB) go to scratch files of the work folder",
@@ -344,32 +414,88 @@ pub fn edges_and_labels_in(
             (report.kept * SPILL_BYTES_PER_POINT) as f64 / (1u64 << 30) as f64
         ));
     }
-    // Sorted by global voxel index one slab of bricks at a time: every point of a slab
-    // comes after every point of the slabs below it.
+    // Sorted by global voxel index one slab of bricks at a time, the slabs in parallel:
+    // every point of a slab comes after every point of the slabs below it, so each slab
+    // fills its own range of the array.
     let mut points: Spill<EdgePoint> =
-        Spill::new(spill_dir.as_deref(), "points", report.kept as usize).map_err(spill_err)?;
+        Spill::new(spill_dir.as_deref(), "points", report.kept as usize)
+            .map_err(|e| spill_error(&spill_dir, e))?;
     let per_slab = (grid.counts[0] * grid.counts[1]) as usize;
-    let mut at = 0usize;
-    for (slab_bricks, slab_kept) in held.chunks_mut(per_slab).zip(kept.chunks(per_slab)) {
-        let mut slab: Vec<EdgePoint> = Vec::new();
-        for (h, k) in slab_bricks.iter_mut().zip(slab_kept) {
-            let b = h.take()?;
-            slab.extend(
-                b.points
-                    .iter()
-                    .zip(k)
-                    .filter_map(|(p, &keep)| keep.then_some(*p)),
-            );
-        }
-        slab.sort_unstable_by_key(|e| e.index);
-        points[at..at + slab.len()].copy_from_slice(&slab);
-        at += slab.len();
+    let mut ranges: Vec<&mut [EdgePoint]> = Vec::with_capacity(grid.counts[2] as usize);
+    let mut rest: &mut [EdgePoint] = &mut points;
+    for slab_kept in kept.chunks(per_slab) {
+        let n = slab_kept.iter().flatten().filter(|&&k| k).count();
+        let (here, after) = rest.split_at_mut(n);
+        ranges.push(here);
+        rest = after;
     }
+    driver.pool().install(|| {
+        held.par_chunks_mut(per_slab)
+            .zip(kept.par_chunks(per_slab))
+            .zip(ranges.into_par_iter())
+            .with_max_len(1)
+            .try_for_each(|((slab_bricks, slab_kept), out)| {
+                let mut slab: Vec<EdgePoint> = Vec::with_capacity(out.len());
+                for (h, k) in slab_bricks.iter_mut().zip(slab_kept) {
+                    let b = h.take()?;
+                    slab.extend(
+                        b.points
+                            .iter()
+                            .zip(k)
+                            .filter_map(|(p, &keep)| keep.then_some(*p)),
+                    );
+                }
+                slab.sort_unstable_by_key(|e| e.index);
+                out.copy_from_slice(&slab);
+                Ok::<_, ExtractError>(())
+            })
+    })?;
     drop((held, kept));
     let mut by_brick: Vec<Vec<u32>> = vec![Vec::new(); grid.len() as usize];
     for (k, e) in points.iter().enumerate() {
         by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
     }
+    seconds[2] = clock.elapsed().as_secs_f64() - seconds[0] - seconds[1];
+    Ok(Step1 {
+        grid,
+        points,
+        by_brick,
+        params,
+        spill_dir,
+        seconds,
+    })
+}
+
+fn spill_error(dir: &Option<std::path::PathBuf>, e: std::io::Error) -> ExtractError {
+    ExtractError::Spill(format!(
+        "cannot make a scratch array in {}: {e}",
+        dir.as_deref()
+            .unwrap_or(std::path::Path::new("."))
+            .display()
+    ))
+}
+
+/// [`edges_and_labels`] in a job's work folder: finished units are saved there, and those
+/// an earlier run saved are taken instead of being redone.
+pub fn edges_and_labels_in(
+    cfg: &ExtractConfig,
+    volume: &dyn Volume,
+    driver: &Driver,
+    work: Option<&WorkDir>,
+) -> Result<EdgeResult, ExtractError> {
+    let info = volume.info().clone();
+    let mut report = EdgeReport::default();
+    let Step1 {
+        grid,
+        points,
+        by_brick,
+        params,
+        spill_dir,
+        ..
+    } = step1(cfg, volume, driver, work, &mut report)?;
+    let d = params.d();
+    let t_low = report.t_low;
+    let spill_err = |e: std::io::Error| spill_error(&spill_dir, e);
 
     // Phase 2: offset-points, read from the unsmoothed data, whose blur is the field's
     // less the pre-smoothing.
@@ -797,26 +923,6 @@ pub fn mesh_edges_in(
 /// The bytes of mesh pieces held in memory: a quarter of the memory limit.
 fn piece_budget(cfg: &ExtractConfig) -> u64 {
     cfg.run.memory_limit / 4
-}
-
-/// A brick's result kept for a later global step: in memory, or unit `.1` of a store.
-enum Held<T> {
-    Memory(T),
-    Disk(UnitStore, u64),
-    Taken,
-}
-
-impl<T: serde::de::DeserializeOwned> Held<T> {
-    /// The result, from memory or read back; each is taken once.
-    fn take(&mut self) -> Result<T, ExtractError> {
-        match std::mem::replace(self, Held::Taken) {
-            Held::Memory(t) => Ok(t),
-            Held::Disk(store, i) => store
-                .load_required(i)
-                .map_err(|e| ExtractError::Halt(Halt::Checkpoint(e))),
-            Held::Taken => unreachable!("a held result is taken once"),
-        }
-    }
 }
 
 /// Mesh pieces by brick, held in memory while they fit `budget` bytes and spilled to the

@@ -36,7 +36,7 @@ pub enum HysteresisError {
 }
 
 /// The local components of one brick.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LocalComponents {
     /// Per point of the brick's [`BrickEdges`]: its component, or [`NONE`] if `|g| ≤ T_low`.
     pub component: Vec<u32>,
@@ -47,7 +47,7 @@ pub struct LocalComponents {
 }
 
 /// What one brick hands to the global step: its boundary layer.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Seam {
     pub core: Extent,
     /// Per slot (a component touching the boundary layer): strong.

@@ -147,6 +147,9 @@ pub struct EdgeParams {
     /// brick; 1 (or 0): every plane. Its histogram and blur samples are then those of that
     /// share of the volume, for a share of the cost.
     pub survey_every: u64,
+    /// [`survey`] looks at the other slabs instead: those `survey_every` leaves out. The
+    /// two surveys together see every plane once.
+    pub survey_rest: bool,
 }
 
 /// The planes of a survey slab (see [`EdgeParams::survey_every`]).
@@ -181,6 +184,7 @@ impl EdgeParams {
             blur_every: BLUR_EVERY,
             prune: None,
             survey_every: 1,
+            survey_rest: false,
         }
     }
 
@@ -807,15 +811,23 @@ fn run(
     } else {
         1
     };
+    let rest = surveying && params.survey_rest;
     let mut segments = Vec::new();
     if every == 1 {
-        segments.push((core.min[2], core.max[2]));
+        if !rest {
+            segments.push((core.min[2], core.max[2]));
+        }
     } else {
         let mut slab = core.min[2].div_euclid(SURVEY_SLAB);
         while slab * SURVEY_SLAB < core.max[2] {
-            if slab % every == 0 {
+            if (slab % every == 0) != rest {
                 let (a, b) = (slab * SURVEY_SLAB, (slab + 1) * SURVEY_SLAB);
-                segments.push((a.max(core.min[2]), b.min(core.max[2])));
+                let (a, b) = (a.max(core.min[2]), b.min(core.max[2]));
+                // Adjacent slabs make one segment.
+                match segments.last_mut() {
+                    Some((_, end)) if *end == a => *end = b,
+                    _ => segments.push((a, b)),
+                }
             }
             slab += 1;
         }
@@ -1070,7 +1082,13 @@ mod tests {
         let planes = (0..dims[2] as i64).filter(|&z| surveyed(z)).count() as u64;
         let (full_hist, full_blur) = run(&base, [22, 19, 44]);
         assert!(want.len() > 20 && want.len() < full_blur.len());
-        for core in [[22, 19, 44], [8, 8, 8], [7, 19, 10], [22, 5, 17]] {
+        for core in [
+            [22, 19, 44],
+            [8, 8, 8],
+            [7, 19, 10],
+            [22, 5, 17],
+            [8, 16, 12],
+        ] {
             let (hist, blur) = run(&sliced, core);
             assert_eq!(blur, want, "core {core:?}: blur samples");
             assert_eq!(hist.total(), dims[0] * dims[1] * planes, "core {core:?}");
@@ -1079,6 +1097,32 @@ mod tests {
         let (h1, _) = run(&sliced, [22, 19, 44]);
         for core in [[8, 8, 8], [7, 19, 10]] {
             assert_eq!(run(&sliced, core).0, h1, "core {core:?}: histogram");
+        }
+        // The rest of the slabs complete the survey: together, exactly the full one.
+        for (every, core) in [
+            (2, [22, 19, 44]),
+            (2, [7, 19, 10]),
+            (4, [8, 16, 12]),
+            (3, [9, 9, 30]),
+        ] {
+            let first = EdgeParams {
+                survey_every: every,
+                ..base.clone()
+            };
+            let rest = EdgeParams {
+                survey_rest: true,
+                ..first.clone()
+            };
+            let (mut hist, mut blur) = run(&first, core);
+            let (h2, b2) = run(&rest, core);
+            hist.merge(&h2);
+            blur.extend(b2);
+            blur.sort();
+            assert_eq!(hist, full_hist, "core {core:?}: histogram of both surveys");
+            assert_eq!(
+                blur, full_blur,
+                "core {core:?}: blur samples of both surveys"
+            );
         }
     }
 }
