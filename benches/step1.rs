@@ -289,7 +289,7 @@ struct Step1 {
     /// Survey, detection, hysteresis across bricks (wall seconds).
     seconds: [f64; 3],
     report: EdgeReport,
-    points: Vec<EdgePoint>,
+    points: ctmesh::pipeline::spill::Spill<EdgePoint>,
 }
 
 /// `pipeline::extract::step1`, as `ctmesh extract` calls it (no work folder).
@@ -299,7 +299,7 @@ fn step1(volume: &dyn Volume, cfg: &ExtractConfig, driver: &Driver) -> Result<St
     Ok(Step1 {
         seconds: s.seconds,
         report,
-        points: s.points.to_vec(),
+        points: s.points,
     })
 }
 

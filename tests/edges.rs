@@ -8,8 +8,8 @@ use ctmesh::pipeline::{BrickData, Driver, Progress};
 use ctmesh::stage::edges::sigma::{BOX_VARIANCE, MAX_SIGMA_VOXELS};
 use ctmesh::stage::edges::{
     BrickEdges, EdgeError, EdgeParams, EdgePoint, EdgeScratch, EdgeStats, GradientHistogram,
-    Normals, Prune, Subvoxel, Thresholds, detect, estimate_blur, estimation_floors, halo,
-    noise_low, survey, thresholds,
+    Normals, Prune, Subvoxel, Thresholds, detect, detect_labelled, estimate_blur,
+    estimation_floors, halo, noise_low, survey, thresholds,
 };
 use ctmesh::stage::hysteresis::{keep, local_components, resolve};
 use ctmesh::volume::{DType, Volume, VolumeInfo};
@@ -295,12 +295,31 @@ fn step1_with(
         blur_every: 0,
         ..params.clone()
     };
-    let bricks: Vec<BrickEdges> = data
-        .iter()
-        .map(|(s, k, v)| detect(v, s, k, &main, lo as f32, &mut scratch).unwrap())
-        .collect();
-    let (locals, seams): (Vec<_>, Vec<_>) =
-        bricks.iter().map(|b| local_components(b, lo, hi)).unzip();
+    let (bricks, locals, seams) = if prune {
+        // The pruning's own components, checked against a fresh labelling of its points.
+        let mut out = (Vec::new(), Vec::new(), Vec::new());
+        for (s, k, v) in &data {
+            let (b, l, seam) = detect_labelled(v, s, k, &main, lo as f32, &mut scratch).unwrap();
+            let (l2, seam2) = local_components(&b, lo, hi);
+            assert_eq!(seam, seam2, "core {k:?}: seam");
+            let all = vec![true; seam.strong.len()];
+            assert_eq!(l.kept_points(&all), l2.kept_points(&all), "core {k:?}");
+            let none = vec![false; seam.strong.len()];
+            assert_eq!(l.kept_points(&none), l2.kept_points(&none), "core {k:?}");
+            out.0.push(b);
+            out.1.push(l);
+            out.2.push(seam);
+        }
+        out
+    } else {
+        let bricks: Vec<BrickEdges> = data
+            .iter()
+            .map(|(s, k, v)| detect(v, s, k, &main, lo as f32, &mut scratch).unwrap())
+            .collect();
+        let (locals, seams): (Vec<_>, Vec<_>) =
+            bricks.iter().map(|b| local_components(b, lo, hi)).unzip();
+        (bricks, locals, seams)
+    };
     let resolved = resolve(&grid, &seams).unwrap();
     let mut kept: Vec<EdgePoint> = bricks
         .iter()

@@ -104,9 +104,29 @@ fn stage_at(stage: &'static str, min_done: u64) -> impl Fn(&serde_json::Value) -
     move |v| v["stage"] == stage && v["done"].as_u64().is_some_and(|d| d >= min_done)
 }
 
+/// Every file below `dir`.
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The finished units of `stage` (not the temporary file of one being written when the
+/// run was killed).
 fn units(work: &Path, stage: &str) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(work.join(stage))
-        .map(|d| d.map(|e| e.unwrap().path()).collect())
+        .map(|d| {
+            d.map(|e| e.unwrap().path())
+                .filter(|p| p.extension().is_some_and(|x| x == "ckpt"))
+                .collect()
+        })
         .unwrap_or_default();
     v.sort();
     v
@@ -180,6 +200,15 @@ fn a_job_killed_at_any_point_and_resumed_writes_the_same_bytes() {
     assert_eq!(reused(&log, "contour"), done_contour, "{log}");
     assert_eq!(reused(&log, "graphcut"), 1, "{log}");
     assert!(outputs(&out) == reference, "resumed output differs");
+    // Nothing half-written is left in the job's folder after the resume.
+    let leftovers: Vec<_> = walk(&work)
+        .into_iter()
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy().to_string();
+            n.ends_with(".part") || p.components().any(|c| c.as_os_str() == "scratch")
+        })
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
 
     // Resuming a finished job redoes nothing and writes the same bytes again.
     let out2 = case.path("out2");

@@ -16,7 +16,7 @@
 //!    contouring of the core's cells and edges; the pieces merged by 64-bit vertex key.
 
 use crate::config::ExtractConfig;
-use crate::grid::{Brick, BrickGrid, Extent, global_coord};
+use crate::grid::{Brick, BrickGrid, Extent, global_coord, global_index};
 use crate::materials::min_contrast;
 use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Pass, Quad, Totals, merge_slabs};
 use crate::pipeline::job::{JobError, WorkDir};
@@ -195,9 +195,9 @@ pub struct Step1 {
     pub seconds: [f64; 3],
 }
 
-/// A survey of one slab in this many ([`EdgeParams::survey_every`]) comes first; the other
-/// slabs are surveyed only when it found fewer than [`SURVEY_MIN_PROFILES`] usable edge
-/// profiles for the blur estimate. The median `|g|` (the noise) and the blur are steady on
+/// A survey of one slab of [`edges::SURVEY_SLAB`] planes in this many comes first; the
+/// other slabs are surveyed only when it found fewer than [`SURVEY_MIN_PROFILES`] usable
+/// edge profiles for the blur estimate. The median `|g|` (the noise) and the blur are steady on
 /// a quarter of a large volume; a small part in slabs the first survey left out is found by
 /// the second.
 pub const SURVEY_EVERY: u64 = 4;
@@ -254,33 +254,41 @@ pub fn step1(
     let clock = std::time::Instant::now();
 
     // Phase 1a, the survey: blur samples and the |g| histogram, before any threshold is
-    // known; one slab in SURVEY_EVERY first, the rest only if that found too few profiles.
+    // known. Its bricks are one slab of SURVEY_SLAB planes high; those of one slab in
+    // SURVEY_EVERY go first, the others only if that found too few profiles.
     let grid = BrickGrid::new(info.dims, cfg.run.brick, edges::halo(&params));
+    let slabs = BrickGrid::new(
+        info.dims,
+        [
+            cfg.run.brick[0],
+            cfg.run.brick[1],
+            edges::SURVEY_SLAB as u64,
+        ],
+        edges::halo(&params),
+    );
+    let (first, others): (Vec<Brick>, Vec<Brick>) = slabs
+        .bricks()
+        .partition(|b| b.coord[2].is_multiple_of(SURVEY_EVERY));
     let mut samples: Vec<BlurSample> = Vec::new();
     let mut gradients = GradientHistogram::default();
     let estimate = |samples: &[BlurSample]| edges::estimate_blur(samples, &values, info.spacing);
-    for (stage, rest) in [("survey", false), ("survey-rest", true)] {
-        if rest {
+    for (stage, bricks) in [("survey", first), ("survey-rest", others)] {
+        if stage == "survey-rest" {
             let enough = match estimate(&samples)? {
                 Some(e) => e.used >= SURVEY_MIN_PROFILES,
                 None => false,
             };
-            if enough || cfg.psf.is_some() || cfg.paper_thresholds {
+            if enough || cfg.psf.is_some() || cfg.paper_thresholds || bricks.is_empty() {
                 break;
             }
         }
-        let sp = EdgeParams {
-            survey_every: SURVEY_EVERY,
-            survey_rest: rest,
-            ..params.clone()
-        };
-        driver.map_bricks_saved(
+        driver.map_some_bricks_saved(
             stage,
             volume,
-            &grid,
+            &bricks,
             units(work, stage)?.as_ref(),
             |b: &BrickData, scratch: &mut EdgeScratch| {
-                edges::survey(&b.values, &b.brick.sample, &b.brick.core, &sp, scratch)
+                edges::survey(&b.values, &b.brick.sample, &b.brick.core, &params, scratch)
                     .map_err(ExtractError::from)
             },
             |_, s| {
@@ -346,7 +354,7 @@ pub fn step1(
         &grid,
         edge_units.as_ref(),
         |b: &BrickData, scratch: &mut EdgeScratch| {
-            let edges = edges::detect(
+            let (edges, local, seam) = edges::detect_labelled(
                 &b.values,
                 &b.brick.sample,
                 &b.brick.core,
@@ -354,7 +362,6 @@ pub fn step1(
                 t_low as f32,
                 scratch,
             )?;
-            let (local, seam) = hysteresis::local_components(&edges, t_low, t_high);
             Ok::<_, ExtractError>(EdgesUnit { edges, local, seam })
         },
         |brick, u| {
@@ -393,11 +400,13 @@ pub fn step1(
     // Global: hysteresis across bricks.
     let resolved = hysteresis::resolve(&grid, &seams)?;
     drop(seams);
-    let kept: Vec<Vec<bool>> = locals
-        .iter()
-        .zip(&resolved)
-        .map(|(l, r)| l.kept_points(r))
-        .collect();
+    let kept: Vec<Vec<bool>> = driver.pool().install(|| {
+        locals
+            .par_iter()
+            .zip(&resolved)
+            .map(|(l, r)| l.kept_points(r))
+            .collect()
+    });
     drop((locals, resolved));
     report.kept = kept.iter().flatten().filter(|&&k| k).count() as u64;
     // The points and offset-points are global arrays of fixed-size records: in memory when
@@ -421,40 +430,41 @@ pub fn step1(
         Spill::new(spill_dir.as_deref(), "points", report.kept as usize)
             .map_err(|e| spill_error(&spill_dir, e))?;
     let per_slab = (grid.counts[0] * grid.counts[1]) as usize;
-    let mut ranges: Vec<&mut [EdgePoint]> = Vec::with_capacity(grid.counts[2] as usize);
+    // Each slab also lists, per brick, the positions of its points in the array.
+    let mut ranges: Vec<(usize, &mut [EdgePoint])> = Vec::with_capacity(grid.counts[2] as usize);
     let mut rest: &mut [EdgePoint] = &mut points;
+    let mut start = 0usize;
     for slab_kept in kept.chunks(per_slab) {
         let n = slab_kept.iter().flatten().filter(|&&k| k).count();
         let (here, after) = rest.split_at_mut(n);
-        ranges.push(here);
+        ranges.push((start, here));
         rest = after;
+        start += n;
     }
-    driver.pool().install(|| {
+    let lists: Vec<Vec<Vec<u32>>> = driver.pool().install(|| {
         held.par_chunks_mut(per_slab)
             .zip(kept.par_chunks(per_slab))
             .zip(ranges.into_par_iter())
             .with_max_len(1)
-            .try_for_each(|((slab_bricks, slab_kept), out)| {
-                let mut slab: Vec<EdgePoint> = Vec::with_capacity(out.len());
+            .enumerate()
+            .map(|(bz, ((slab_bricks, slab_kept), (start, out)))| {
+                let mut kept_of: Vec<Vec<EdgePoint>> = Vec::with_capacity(slab_bricks.len());
                 for (h, k) in slab_bricks.iter_mut().zip(slab_kept) {
                     let b = h.take()?;
-                    slab.extend(
+                    kept_of.push(
                         b.points
                             .iter()
                             .zip(k)
-                            .filter_map(|(p, &keep)| keep.then_some(*p)),
+                            .filter_map(|(p, &keep)| keep.then_some(*p))
+                            .collect(),
                     );
                 }
-                slab.sort_unstable_by_key(|e| e.index);
-                out.copy_from_slice(&slab);
-                Ok::<_, ExtractError>(())
+                Ok::<_, ExtractError>(merge_slab(&grid, bz as u64, &kept_of, start, out))
             })
+            .collect::<Result<_, _>>()
     })?;
     drop((held, kept));
-    let mut by_brick: Vec<Vec<u32>> = vec![Vec::new(); grid.len() as usize];
-    for (k, e) in points.iter().enumerate() {
-        by_brick[grid.brick_of(global_coord(info.dims, e.index)) as usize].push(k as u32);
-    }
+    let by_brick: Vec<Vec<u32>> = lists.into_iter().flatten().collect();
     seconds[2] = clock.elapsed().as_secs_f64() - seconds[0] - seconds[1];
     Ok(Step1 {
         grid,
@@ -464,6 +474,52 @@ pub fn step1(
         spill_dir,
         seconds,
     })
+}
+
+/// The kept points of slab `bz` of the bricks (`kept_of[b]`, each sorted, brick `b` of the
+/// slab in grid order) written to `out` in global voxel-index order — row by row (`z`,
+/// then `y`), the bricks' runs of that row in `x` order: a merge without comparisons. Also,
+/// per brick, the positions (counted from `start`) of its points.
+fn merge_slab(
+    grid: &BrickGrid,
+    bz: u64,
+    kept_of: &[Vec<EdgePoint>],
+    start: usize,
+    out: &mut [EdgePoint],
+) -> Vec<Vec<u32>> {
+    let dims = grid.volume.shape();
+    let mut by: Vec<Vec<u32>> = kept_of
+        .iter()
+        .map(|k| Vec::with_capacity(k.len()))
+        .collect();
+    let mut at = vec![0usize; kept_of.len()];
+    let mut n = 0usize;
+    let cx = grid.counts[0] as usize;
+    let core = grid.brick(bz * grid.counts[0] * grid.counts[1]).core;
+    for z in core.min[2]..core.max[2] {
+        for byi in 0..grid.counts[1] as usize {
+            let row_core = grid
+                .brick((byi * cx) as u64 + bz * grid.counts[0] * grid.counts[1])
+                .core;
+            for y in row_core.min[1]..row_core.max[1] {
+                let row_end = global_index(dims, [0, y, z]) + dims[0];
+                for bxi in 0..cx {
+                    let b = bxi + cx * byi;
+                    let pts = &kept_of[b];
+                    let c = &mut at[b];
+                    while *c < pts.len() && pts[*c].index < row_end {
+                        out[n] = pts[*c];
+                        by[b].push((start + n) as u32);
+                        n += 1;
+                        *c += 1;
+                    }
+                }
+            }
+        }
+    }
+    debug_assert_eq!(n, out.len());
+    debug_assert!(out.windows(2).all(|w| w[0].index < w[1].index));
+    by
 }
 
 fn spill_error(dir: &Option<std::path::PathBuf>, e: std::io::Error) -> ExtractError {

@@ -183,6 +183,7 @@ impl WorkDir {
             if let Some(why) = found.difference(manifest, dir) {
                 return Err(JobError::Refused { message: why });
             }
+            remove_partial_units(dir);
         } else {
             if dir.exists() {
                 if !dir.is_dir() {
@@ -243,6 +244,30 @@ impl WorkDir {
     /// Units of `stage` that must go to disk whether or not the job keeps checkpoints.
     pub fn spill(&self, stage: &str) -> Result<UnitStore, JobError> {
         Ok(UnitStore::open(&self.root, stage)?)
+    }
+}
+
+/// Removes what a killed run left half-written: the temporary files of units being saved
+/// (`STAGE/.unit.*.part`) and the scratch arrays, which every run makes anew.
+fn remove_partial_units(root: &Path) {
+    let Ok(stages) = std::fs::read_dir(root) else {
+        return;
+    };
+    for stage in stages.flatten() {
+        if stage.file_name() == "scratch" {
+            let _ = std::fs::remove_dir_all(stage.path());
+            continue;
+        }
+        let Ok(files) = std::fs::read_dir(stage.path()) else {
+            continue;
+        };
+        for f in files.flatten() {
+            let name = f.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with(".unit.") && name.ends_with(".part") {
+                let _ = std::fs::remove_file(f.path());
+            }
+        }
     }
 }
 

@@ -193,7 +193,8 @@ impl Driver {
         F: Fn(&BrickData, &mut W) -> Result<T, E> + Sync,
         S: FnMut(Brick, T) -> Result<(), E>,
     {
-        self.bricks_inner(stage, volume, grid, None, None, work, sink)
+        let bricks: Vec<Brick> = grid.bricks().collect();
+        self.bricks_inner(stage, volume, &bricks, None, None, work, sink)
     }
 
     /// [`Driver::map_bricks`] for a phase of a resumable job: a brick whose unit `store`
@@ -216,11 +217,33 @@ impl Driver {
         F: Fn(&BrickData, &mut W) -> Result<T, E> + Sync,
         S: FnMut(Brick, T) -> Result<(), E>,
     {
+        let bricks: Vec<Brick> = grid.bricks().collect();
+        self.map_some_bricks_saved(stage, volume, &bricks, store, work, sink)
+    }
+
+    /// [`Driver::map_bricks_saved`] over some bricks of a grid only, in the given order
+    /// (units are numbered by brick index; bricks not listed are not read).
+    pub fn map_some_bricks_saved<T, W, E, F, S>(
+        &self,
+        stage: &str,
+        volume: &dyn Volume,
+        bricks: &[Brick],
+        store: Option<&UnitStore>,
+        work: F,
+        sink: S,
+    ) -> Result<(), E>
+    where
+        T: Send + Serialize + DeserializeOwned,
+        W: Default,
+        E: Send + From<Halt>,
+        F: Fn(&BrickData, &mut W) -> Result<T, E> + Sync,
+        S: FnMut(Brick, T) -> Result<(), E>,
+    {
         let codec = store.map(|s| s as &dyn Codec<T>);
         self.bricks_inner(
             stage,
             volume,
-            grid,
+            bricks,
             codec,
             Some(&|h| E::from(h)),
             work,
@@ -233,7 +256,7 @@ impl Driver {
         &self,
         stage: &str,
         volume: &dyn Volume,
-        grid: &BrickGrid,
+        bricks: &[Brick],
         codec: Option<&dyn Codec<T>>,
         halt: Option<&(dyn Fn(Halt) -> E + Sync)>,
         work: F,
@@ -261,15 +284,15 @@ impl Driver {
             r
         };
         // Samples, and results and scratch of about as much again.
-        let bytes = grid.brick(0).sample.len() * 4 * 2;
+        let bytes = bricks.first().map_or(0, |b| b.sample.len()) * 4 * 2;
         self.run_inner(
             stage,
             "bricks",
-            grid.bricks(),
+            bricks.iter().copied(),
             |b: &Brick| b.index,
             load,
             work,
-            |seq, t| sink(grid.brick(seq), t),
+            |seq, t| sink(bricks[seq as usize], t),
             codec,
             halt,
             self.in_flight_for(bytes),

@@ -8,12 +8,14 @@
 //! follow the data's blur and noise ([`sigma`]), so the driver runs two passes over the bricks:
 //!
 //! 1. [`survey`] per brick (`blur_floor` from [`sigma::estimation_floors`]): blur samples and a
-//!    `|g|` histogram, at a fraction of `detect`'s cost (skip it only if `--psf` is given and
-//!    the noise floor is not wanted);
+//!    `|g|` histogram, at a fraction of `detect`'s cost. `ctmesh extract` surveys bricks one
+//!    [`SURVEY_SLAB`] high, one slab in four first and the others only if those gave too few
+//!    edge profiles (`pipeline::extract::step1`);
 //! 2. [`sigma::estimate_blur`] (or `--psf`, widened by [`sigma::field_sigma`] if smoothing) →
 //!    [`sigma::thresholds`] → [`sigma::noise_low`] on the merged histogram → `(T_high, T_low)`;
-//! 3. [`detect`] per brick with `floor = T_low`, `prune = Some(Prune { T_low, T_high })`,
-//!    `blur_every = 0` → [`super::hysteresis::local_components`] per brick →
+//! 3. [`detect_labelled`] per brick with `floor = T_low`, `prune = Some(Prune { T_low,
+//!    T_high })`, `blur_every = 0`, which gives the pruning's local hysteresis components too
+//!    (what [`super::hysteresis::local_components`] would find) →
 //!    [`super::hysteresis::resolve`] over the seams → [`super::hysteresis::keep`].
 //!
 //! Per brick:
@@ -146,10 +148,9 @@ pub struct EdgeParams {
     /// planes `z` (global) with `(z / SURVEY_SLAB) % survey_every == 0`, the same whatever the
     /// brick; 1 (or 0): every plane. Its histogram and blur samples are then those of that
     /// share of the volume, for a share of the cost.
+    /// (`ctmesh extract` surveys whole slabs as bricks of their own instead, see
+    /// `pipeline::extract::SURVEY_EVERY`, so that the planes it skips are not even read.)
     pub survey_every: u64,
-    /// [`survey`] looks at the other slabs instead: those `survey_every` leaves out. The
-    /// two surveys together see every plane once.
-    pub survey_rest: bool,
 }
 
 /// The planes of a survey slab (see [`EdgeParams::survey_every`]).
@@ -184,7 +185,6 @@ impl EdgeParams {
             blur_every: BLUR_EVERY,
             prune: None,
             survey_every: 1,
-            survey_rest: false,
         }
     }
 
@@ -333,6 +333,11 @@ pub struct EdgeScratch {
     maxima: Vec<Maximum>,
     /// `φ` per grid point of the brick, NaN until computed.
     phi: Vec<f32>,
+    /// The pruning's local hysteresis components, restricted to the points kept.
+    components: Option<(
+        crate::stage::hysteresis::LocalComponents,
+        crate::stage::hysteresis::Seam,
+    )>,
 }
 
 /// An edge-voxel found by the non-maximum suppression.
@@ -429,6 +434,36 @@ pub fn detect(
     scratch: &mut EdgeScratch,
 ) -> Result<BrickEdges, EdgeError> {
     run(samples, sample, core, params, floor, scratch, None)
+}
+
+/// [`detect`] with pruning (`params.prune` set), and the local hysteresis components of the
+/// points it returns — exactly what [`crate::stage::hysteresis::local_components`] finds
+/// for them (the same components, whose numbering may skip the pruned ones), found once
+/// for the pruning instead of twice.
+pub fn detect_labelled(
+    samples: &[f32],
+    sample: &Extent,
+    core: &Extent,
+    params: &EdgeParams,
+    floor: f32,
+    scratch: &mut EdgeScratch,
+) -> Result<
+    (
+        BrickEdges,
+        crate::stage::hysteresis::LocalComponents,
+        crate::stage::hysteresis::Seam,
+    ),
+    EdgeError,
+> {
+    let edges = run(samples, sample, core, params, floor, scratch, None)?;
+    let (local, seam) = match (scratch.components.take(), params.prune) {
+        (Some(c), _) => c,
+        (None, Some(pr)) => crate::stage::hysteresis::local_components(&edges, pr.t_low, pr.t_high),
+        (None, None) => {
+            crate::stage::hysteresis::local_components(&edges, floor as f64, f64::INFINITY)
+        }
+    };
+    Ok((edges, local, seam))
 }
 
 /// What the survey pass learns from one brick.
@@ -811,16 +846,13 @@ fn run(
     } else {
         1
     };
-    let rest = surveying && params.survey_rest;
     let mut segments = Vec::new();
     if every == 1 {
-        if !rest {
-            segments.push((core.min[2], core.max[2]));
-        }
+        segments.push((core.min[2], core.max[2]));
     } else {
         let mut slab = core.min[2].div_euclid(SURVEY_SLAB);
         while slab * SURVEY_SLAB < core.max[2] {
-            if (slab % every == 0) != rest {
+            if slab % every == 0 {
                 let (a, b) = (slab * SURVEY_SLAB, (slab + 1) * SURVEY_SLAB);
                 let (a, b) = (a.max(core.min[2]), b.min(core.max[2]));
                 // Adjacent slabs make one segment.
@@ -922,9 +954,10 @@ fn run(
     }
 
     // 3b. Pruning: drop what the hysteresis would drop whatever the other bricks hold.
+    scratch.components = None;
     if let Some(pr) = params.prune {
         let mx = &scratch.maxima;
-        let (local, _) = crate::stage::hysteresis::label_with(
+        let (mut local, seam) = crate::stage::hysteresis::label_with(
             core,
             params.dims,
             mx.len(),
@@ -939,13 +972,16 @@ fn run(
             .zip(&local.seam_slot)
             .map(|(&st, &slot)| st || slot != crate::stage::hysteresis::NONE)
             .collect();
+        let kept = |c: u32| c != crate::stage::hysteresis::NONE && keep[c as usize];
         let mut i = 0;
         scratch.maxima.retain(|_| {
             let c = local.component[i];
             i += 1;
-            c != crate::stage::hysteresis::NONE && keep[c as usize]
+            kept(c)
         });
+        local.component.retain(|&c| kept(c));
         out.stats.pruned = out.stats.maxima - scratch.maxima.len() as u64;
+        scratch.components = Some((local, seam));
     }
 
     // 4. The sub-voxel work at the remaining maxima, in order: the gradient planes around
@@ -1097,32 +1133,6 @@ mod tests {
         let (h1, _) = run(&sliced, [22, 19, 44]);
         for core in [[8, 8, 8], [7, 19, 10]] {
             assert_eq!(run(&sliced, core).0, h1, "core {core:?}: histogram");
-        }
-        // The rest of the slabs complete the survey: together, exactly the full one.
-        for (every, core) in [
-            (2, [22, 19, 44]),
-            (2, [7, 19, 10]),
-            (4, [8, 16, 12]),
-            (3, [9, 9, 30]),
-        ] {
-            let first = EdgeParams {
-                survey_every: every,
-                ..base.clone()
-            };
-            let rest = EdgeParams {
-                survey_rest: true,
-                ..first.clone()
-            };
-            let (mut hist, mut blur) = run(&first, core);
-            let (h2, b2) = run(&rest, core);
-            hist.merge(&h2);
-            blur.extend(b2);
-            blur.sort();
-            assert_eq!(hist, full_hist, "core {core:?}: histogram of both surveys");
-            assert_eq!(
-                blur, full_blur,
-                "core {core:?}: blur samples of both surveys"
-            );
         }
     }
 }
