@@ -302,6 +302,7 @@ fn step1_with(
             let (b, l, seam) = detect_labelled(v, s, k, &main, lo as f32, &mut scratch).unwrap();
             let (l2, seam2) = local_components(&b, lo, hi);
             assert_eq!(seam, seam2, "core {k:?}: seam");
+            assert_eq!(l, l2, "core {k:?}: local components");
             let all = vec![true; seam.strong.len()];
             assert_eq!(l.kept_points(&all), l2.kept_points(&all), "core {k:?}");
             let none = vec![false; seam.strong.len()];

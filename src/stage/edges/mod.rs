@@ -437,9 +437,9 @@ pub fn detect(
 }
 
 /// [`detect`] with pruning (`params.prune` set), and the local hysteresis components of the
-/// points it returns — exactly what [`crate::stage::hysteresis::local_components`] finds
-/// for them (the same components, whose numbering may skip the pruned ones), found once
-/// for the pruning instead of twice.
+/// points it returns — what [`crate::stage::hysteresis::local_components`] finds for them
+/// (the same components, numbered in the same order) — found once for the pruning instead
+/// of twice.
 pub fn detect_labelled(
     samples: &[f32],
     sample: &Extent,
@@ -979,7 +979,31 @@ fn run(
             i += 1;
             kept(c)
         });
-        local.component.retain(|&c| kept(c));
+        // The kept components, renumbered in order (the pruned ones were most of them:
+        // isolated noise maxima), so that only the kept points' share is held.
+        let none = crate::stage::hysteresis::NONE;
+        let mut new_id = vec![none; keep.len()];
+        let mut n = 0u32;
+        for (c, k) in keep.iter().enumerate() {
+            if *k {
+                new_id[c] = n;
+                n += 1;
+            }
+        }
+        local.component = local
+            .component
+            .iter()
+            .filter(|&&c| kept(c))
+            .map(|&c| new_id[c as usize])
+            .collect();
+        fn compact<T: Copy>(v: &[T], keep: &[bool]) -> Vec<T> {
+            v.iter()
+                .zip(keep)
+                .filter_map(|(x, &k)| k.then_some(*x))
+                .collect()
+        }
+        local.strong = compact(&local.strong, &keep);
+        local.seam_slot = compact(&local.seam_slot, &keep);
         out.stats.pruned = out.stats.maxima - scratch.maxima.len() as u64;
         scratch.components = Some((local, seam));
     }
