@@ -148,6 +148,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
         .tempfile_in(dir)
         .map_err(io)?;
     tmp.write_all(bytes).map_err(io)?;
+    // A job folder is shared like any output: not the temporary file's private 0600.
+    crate::fsutil::set_default_permissions(tmp.as_file()).map_err(io)?;
     tmp.persist(path).map_err(|e| io(e.error))?;
     Ok(())
 }
@@ -248,6 +250,12 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("00000007.ckpt")]);
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(s.path(7)).unwrap().permissions().mode() & 0o777;
+        assert_ne!(
+            mode, 0o600,
+            "a unit must not keep the temporary file's private mode"
+        );
     }
 
     #[test]
