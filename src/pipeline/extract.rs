@@ -63,9 +63,10 @@ pub enum ExtractError {
     Spill(String),
 }
 
-/// Bytes per kept edge-point of the arrays that may go to scratch files: the point (56)
-/// and its two packed offset-points (112).
-pub const SPILL_BYTES_PER_POINT: u64 = 56 + 112;
+/// Bytes per kept edge-point of the arrays that may go to scratch files: the point and its
+/// two packed offset-points.
+pub const SPILL_BYTES_PER_POINT: u64 =
+    (std::mem::size_of::<EdgePoint>() + std::mem::size_of::<[PackedOffset; 2]>()) as u64;
 
 /// The checkpoint units of `stage` when the job keeps them.
 fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, ExtractError> {
@@ -142,16 +143,8 @@ pub struct EdgeResult {
 impl EdgeResult {
     /// Heap bytes held in memory (a mapped array's pages are file-backed, not counted).
     pub fn heap_bytes(&self) -> u64 {
-        let arrays = if self.points.is_mapped() {
-            0
-        } else {
-            self.points.bytes()
-        } + if self.offsets.is_mapped() {
-            0
-        } else {
-            self.offsets.bytes()
-        };
-        arrays
+        self.points.heap_bytes()
+            + self.offsets.heap_bytes()
             + (self.labels.capacity() * 2) as u64
             + self
                 .by_brick
@@ -367,30 +360,26 @@ pub fn step1(
         |brick, u| {
             report.candidates += u.edges.points.len() as u64;
             let bytes = (u.edges.points.len() * std::mem::size_of::<EdgePoint>()) as u64;
-            let keep_in_memory = work.is_none() || in_memory + bytes <= share;
-            let h = if keep_in_memory {
-                in_memory += bytes;
-                locals.push(u.local);
-                seams.push(u.seam);
-                HeldEdges::Memory(u.edges)
-            } else {
-                let store = match (&edge_units, &spill, work) {
-                    (Some(s), _, _) => s.clone(),
-                    (None, Some(s), _) => {
-                        s.save(brick.index, &u).map_err(Halt::from)?;
-                        s.clone()
+            let h = match work {
+                Some(w) if in_memory + bytes > share => {
+                    // The job's checkpoint holds the unit already; else it is spilled.
+                    let store = match (&edge_units, &spill) {
+                        (Some(s), _) => s.clone(),
+                        (None, Some(s)) => s.clone(),
+                        (None, None) => spill.insert(w.spill("candidates")?).clone(),
+                    };
+                    if edge_units.is_none() {
+                        store.save(brick.index, &u).map_err(Halt::from)?;
                     }
-                    (None, None, Some(w)) => {
-                        let s = spill.insert(w.spill("candidates")?);
-                        s.save(brick.index, &u).map_err(Halt::from)?;
-                        s.clone()
-                    }
-                    (None, None, None) => unreachable!("no work folder keeps all in memory"),
-                };
-                locals.push(u.local);
-                seams.push(u.seam);
-                HeldEdges::Disk(store, brick.index)
+                    HeldEdges::Disk(store, brick.index)
+                }
+                _ => {
+                    in_memory += bytes;
+                    HeldEdges::Memory(u.edges)
+                }
             };
+            locals.push(u.local);
+            seams.push(u.seam);
             held.push(h);
             Ok(())
         },

@@ -320,6 +320,25 @@ mod tests {
     }
 
     #[test]
+    fn a_resume_removes_half_written_units_and_old_scratch_but_keeps_the_units() {
+        let t = tempfile::tempdir().unwrap();
+        let dir = t.path().join("job");
+        let m = manifest("1", "ab");
+        let w = WorkDir::open(&dir, false, &m).unwrap();
+        let store = w.checkpoints("edges").unwrap().unwrap();
+        store.save(3, &7u64).unwrap();
+        let half = dir.join("edges").join(".unit.x1y2.part");
+        std::fs::write(&half, b"half").unwrap();
+        std::fs::create_dir_all(w.scratch()).unwrap();
+        std::fs::write(w.scratch().join("points"), b"old").unwrap();
+        drop(w);
+        let w = WorkDir::open(&dir, true, &m).unwrap();
+        assert!(!half.exists() && !w.scratch().exists());
+        let store = w.checkpoints("edges").unwrap().unwrap();
+        assert_eq!(store.load::<u64>(3).unwrap().unwrap(), 7);
+    }
+
+    #[test]
     fn a_folder_with_other_files_is_not_taken() {
         let t = tempfile::tempdir().unwrap();
         std::fs::write(t.path().join("notes.txt"), "mine").unwrap();

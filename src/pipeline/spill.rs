@@ -100,6 +100,11 @@ impl<T: Plain> Spill<T> {
     pub fn bytes(&self) -> u64 {
         (self.len * std::mem::size_of::<T>()) as u64
     }
+
+    /// Bytes of anonymous memory held: the records in memory, none when mapped.
+    pub fn heap_bytes(&self) -> u64 {
+        if self.is_mapped() { 0 } else { self.bytes() }
+    }
 }
 
 impl<T: Plain> Deref for Spill<T> {
@@ -176,6 +181,7 @@ mod tests {
             *b = *a;
         }
         assert_eq!(&m[..], &v[..]);
+        assert_eq!((m.heap_bytes(), v.heap_bytes()), (0, 2_400_000));
         assert_eq!(m[99_999], [99_999.0, -99_999.0, 0.5]);
         assert_eq!(
             std::fs::metadata(&path).unwrap().len(),

@@ -41,28 +41,6 @@ pub fn colour(b: &Brick) -> usize {
     (b.coord[0] & 1 | (b.coord[1] & 1) << 1 | (b.coord[2] & 1) << 2) as usize
 }
 
-/// The up to 26 blocks around `b`.
-pub fn neighbours(grid: &BrickGrid, b: &Brick) -> Vec<u64> {
-    let c = grid.counts;
-    let mut out = Vec::with_capacity(26);
-    for dz in -1i64..=1 {
-        for dy in -1i64..=1 {
-            for dx in -1i64..=1 {
-                let q = [
-                    b.coord[0] as i64 + dx,
-                    b.coord[1] as i64 + dy,
-                    b.coord[2] as i64 + dz,
-                ];
-                if (dx, dy, dz) == (0, 0, 0) || (0..3).any(|a| q[a] < 0 || q[a] >= c[a] as i64) {
-                    continue;
-                }
-                out.push(q[0] as u64 + c[0] * (q[1] as u64 + c[1] * q[2] as u64));
-            }
-        }
-    }
-    out
-}
-
 /// The blocks whose core or one-voxel ring holds voxel `v`: the blocks that see its labels.
 pub fn blocks_touching(grid: &BrickGrid, v: [i64; 3]) -> impl Iterator<Item = u64> + '_ {
     let range = |a: usize| {
@@ -371,20 +349,21 @@ mod tests {
     }
 
     #[test]
-    fn blocks_of_one_colour_are_never_neighbours() {
+    fn a_block_of_one_colour_never_reads_or_writes_another_of_that_colour() {
+        // A block solve writes its core and reads its one-voxel ring: two blocks solved at
+        // once must not reach into each other's core.
         let grid = blocks([700, 300, 260]);
         assert_eq!(grid.counts, [6, 3, 3]);
-        for b in grid.bricks() {
-            for n in neighbours(&grid, &b) {
-                assert_ne!(colour(&b), colour(&grid.brick(n)));
+        let all: Vec<Brick> = grid.bricks().collect();
+        for a in &all {
+            for b in &all {
+                if a.index != b.index && colour(a) == colour(b) {
+                    assert!(a.padded.intersect(&b.core).is_empty(), "{a:?} / {b:?}");
+                }
             }
-            let want = (0..grid.len())
-                .filter(|&o| {
-                    let c = grid.brick(o).coord;
-                    o != b.index && (0..3).all(|a| c[a].abs_diff(b.coord[a]) <= 1)
-                })
-                .count();
-            assert_eq!(neighbours(&grid, &b).len(), want);
         }
+        // And the colouring is not trivially satisfied: neighbours do touch.
+        let (a, b) = (grid.brick(0), grid.brick(1));
+        assert!(!a.padded.intersect(&b.core).is_empty());
     }
 }

@@ -114,6 +114,41 @@ struct Site {
     cell: [i64; 3],
 }
 
+impl Site {
+    /// The site's terms at a grid point `d = x − pos` away (physical), squared distance
+    /// `rr`: for each member of a material below `n`, `add(k, m, w·(n_k·d), w)` in f32, with
+    /// the weight `w` of the partition of unity; nothing beyond the support `big_r`
+    /// (`far2 = big_r²·FAR` is the cheap test first). The one place the scatter, the lazy
+    /// scatter and the gather form their sums, so all three agree to the bit.
+    #[inline]
+    fn splat(
+        &self,
+        d: [f64; 3],
+        rr: f64,
+        (far2, big_r, grid_d): (f64, f64, f64),
+        n: usize,
+        mut add: impl FnMut(usize, usize, f32, f32),
+    ) {
+        if rr > far2 {
+            return;
+        }
+        let r = rr.sqrt();
+        if r >= big_r {
+            return;
+        }
+        let (w, _) = weight(r, big_r, grid_d);
+        for k in 0..self.members {
+            let m = self.material[k] as usize;
+            if m >= n {
+                continue;
+            }
+            let nk = self.normal[k];
+            let val = nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2];
+            add(k, m, (w * val) as f32, w as f32);
+        }
+    }
+}
+
 /// The grid points `[x0, x1) ⊆ [lo, hi)` of a row that may lie within `R` of site `s`, where
 /// `room = R² − dy² − dz²` (physical) is left for `dx²`: `[⌈pos − h⌉ − 1, ⌊pos + h⌋ + 2)`,
 /// a point of slack for rounding, by truncation (`trunc v ≤ ⌈v⌉` and `trunc v ≥ ⌊v⌋` for
@@ -330,23 +365,9 @@ impl Bins {
             }
             let dx = (x[0] - s.pos[0]) * sp[0];
             let rr = dx * dx + dy * dy + dz * dz;
-            if rr > far2 {
-                return;
-            }
-            let r = rr.sqrt();
-            if r >= big_r {
-                return;
-            }
-            let (w, _) = weight(r, big_r, d);
-            for k in 0..s.members {
-                let m = s.material[k];
-                if m as usize >= n {
-                    continue;
-                }
-                let nk = s.normal[k];
-                let val = nk[0] * dx + nk[1] * dy + nk[2] * dz;
-                buf.push((s.id + k as u64, m, (w * val) as f32, w as f32));
-            }
+            s.splat([dx, dy, dz], rr, (far2, big_r, d), n, |k, m, num, den| {
+                buf.push((s.id + k as u64, m as u8, num, den))
+            });
         });
         // Cells are visited in space order; the sums need id order.
         buf.sort_unstable_by_key(|c| c.0);
@@ -427,32 +448,19 @@ pub fn evaluate(
                 for x in x0..x1 {
                     let dx = (x as f64 - s.pos[0]) * sp[0];
                     let rr = dx * dx + dy * dy + dz * dz;
-                    if rr > far2 {
-                        continue;
-                    }
-                    let r = rr.sqrt();
-                    if r >= big_r {
-                        continue;
-                    }
-                    let (w, _) = weight(r, big_r, d);
                     let lx = x - extent.min[0];
                     let t = (trow + lx / TILE) as usize;
-                    if tile_at[t] == NO_TILE {
-                        tile_at[t] = (pool.len() / stride) as u32;
-                        pool.resize(pool.len() + stride, 0.0);
-                    }
-                    let base = tile_at[t] as usize * stride + 2 * (orow + lx % TILE) as usize;
-                    for k in 0..s.members {
-                        let m = s.material[k] as usize;
-                        if m >= n {
-                            continue;
+                    let cell = 2 * (orow + lx % TILE) as usize;
+                    s.splat([dx, dy, dz], rr, (far2, big_r, d), n, |_, m, num, den| {
+                        // A tile's sums are made when a site first reaches it.
+                        if tile_at[t] == NO_TILE {
+                            tile_at[t] = (pool.len() / stride) as u32;
+                            pool.resize(pool.len() + stride, 0.0);
                         }
-                        let nk = s.normal[k];
-                        let val = nk[0] * dx + nk[1] * dy + nk[2] * dz;
-                        let i = base + 2 * m * TILE_LEN;
-                        pool[i] += (w * val) as f32;
-                        pool[i + 1] += w as f32;
-                    }
+                        let i = tile_at[t] as usize * stride + cell + 2 * m * TILE_LEN;
+                        pool[i] += num;
+                        pool[i + 1] += den;
+                    });
                 }
             }
         }
@@ -817,25 +825,12 @@ impl LazyImplicit {
                         debug_assert_eq!(c.pool[slot], PENDING);
                         let dx = (x as f64 - s.pos[0]) * sp[0];
                         let rr = dx * dx + dy * dy + dz * dz;
-                        if rr > far2 {
-                            continue;
-                        }
-                        let r = rr.sqrt();
-                        if r >= big_r {
-                            continue;
-                        }
-                        let (w, _) = weight(r, big_r, d);
-                        for k in 0..s.members {
-                            let m = s.material[k] as usize;
-                            if m >= n {
-                                continue;
-                            }
-                            let nk = s.normal[k];
-                            let val = nk[0] * dx + nk[1] * dy + nk[2] * dz;
-                            let b = &mut c.batch[slot + m];
-                            b.0 += (w * val) as f32;
-                            b.1 += w as f32;
-                        }
+                        let batch = &mut c.batch;
+                        s.splat([dx, dy, dz], rr, (far2, big_r, d), n, |_, m, num, den| {
+                            let b = &mut batch[slot + m];
+                            b.0 += num;
+                            b.1 += den;
+                        });
                     }
                 }
             }
