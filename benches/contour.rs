@@ -14,6 +14,8 @@
 //!
 //!     cargo bench --bench contour
 
+mod common;
+
 use std::time::Duration;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -87,17 +89,6 @@ fn scene() -> Vec<OrientedPoint> {
     out
 }
 
-/// Thread CPU time (s): the machine is shared, so wall time alone overstates the cost.
-fn cpu_seconds() -> f64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec to the valid pointer it is given.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
-    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
-}
-
 fn bench(c: &mut Criterion) {
     let points = scene();
     let params = ImplicitParams {
@@ -116,9 +107,9 @@ fn bench(c: &mut Criterion) {
     let fastest = |f: &mut dyn FnMut()| {
         (0..5)
             .map(|_| {
-                let t0 = cpu_seconds();
+                let t0 = common::cpu_seconds();
                 f();
-                cpu_seconds() - t0
+                common::cpu_seconds() - t0
             })
             .fold(f64::INFINITY, f64::min)
     };

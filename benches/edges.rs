@@ -11,6 +11,8 @@
 //!
 //!     cargo bench --bench edges
 
+mod common;
+
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -119,26 +121,12 @@ fn gradient_magnitude(bricks: &[(Extent, Extent, Vec<f32>)], out: &mut Vec<f32>)
     for (sample, core, s) in bricks {
         out.clear();
         out.resize(core.len() as usize, 0.0);
-        let st = sample.strides();
         let nx = core.shape()[0] as usize;
         let mut row = 0;
         for z in core.min[2]..core.max[2] {
             for y in core.min[1]..core.max[1] {
-                let i0 = sample.offset_of([core.min[0], y, z]);
-                let (xm, xp) = (&s[i0 - 1..i0 - 1 + nx], &s[i0 + 1..i0 + 1 + nx]);
-                let (ym, yp) = (
-                    &s[i0 - st[1]..i0 - st[1] + nx],
-                    &s[i0 + st[1]..i0 + st[1] + nx],
-                );
-                let (zm, zp) = (
-                    &s[i0 - st[2]..i0 - st[2] + nx],
-                    &s[i0 + st[2]..i0 + st[2] + nx],
-                );
                 let o = &mut out[row * nx..(row + 1) * nx];
-                for x in 0..nx {
-                    let (gx, gy, gz) = (xp[x] - xm[x], yp[x] - ym[x], zp[x] - zm[x]);
-                    o[x] = 0.5 * (gx * gx + gy * gy + gz * gz).sqrt();
-                }
+                common::gradient_row(s, sample, core, (y, z), [0.5; 3], |x, g| o[x] = g);
                 row += 1;
             }
         }
@@ -148,17 +136,6 @@ fn gradient_magnitude(bricks: &[(Extent, Extent, Vec<f32>)], out: &mut Vec<f32>)
 }
 
 type Bricks = [(Extent, Extent, Vec<f32>)];
-
-/// Thread CPU time (s): the machine is shared, so wall time alone overstates the cost.
-fn cpu_seconds() -> f64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec to the valid pointer it is given.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
-    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
-}
 
 fn survey_pass(
     data: &Bricks,
@@ -220,9 +197,9 @@ fn bench(c: &mut Criterion) {
         let mvs = |secs: f64| voxels as f64 / secs / 1e6;
 
         // The thresholds as the driver derives them: σ from the survey, T_low above the noise.
-        let t0 = cpu_seconds();
+        let t0 = common::cpu_seconds();
         let (blur, hist, sst) = survey_pass(&data, &estimation, &mut scratch);
-        let t_survey = cpu_seconds() - t0;
+        let t_survey = common::cpu_seconds() - t0;
         let est = estimate_blur(&blur, &MATERIALS, [1.0; 3])
             .expect("materials")
             .expect("blur");
@@ -257,9 +234,9 @@ fn bench(c: &mut Criterion) {
         );
 
         let mut out = Vec::new();
-        let t0 = cpu_seconds();
+        let t0 = common::cpu_seconds();
         gradient_magnitude(&data, &mut out);
-        let t_grad = cpu_seconds() - t0;
+        let t_grad = common::cpu_seconds() - t0;
         eprintln!("{tag}: gradient magnitude CPU {:.1} MVoxel/s", mvs(t_grad));
         g.bench_function(BenchmarkId::new("gradient_magnitude", &tag), |b| {
             b.iter(|| gradient_magnitude(&data, &mut out))
@@ -273,9 +250,9 @@ fn bench(c: &mut Criterion) {
             ("main_pass_paper", &paper),
         ];
         for (name, params) in passes {
-            let t0 = cpu_seconds();
+            let t0 = common::cpu_seconds();
             let (n, st) = main_pass(&data, params, low as f32, &mut scratch);
-            let t = cpu_seconds() - t0;
+            let t = common::cpu_seconds() - t0;
             eprintln!(
                 "{tag} {name}: {} candidates, {} maxima, {} pruned, {n} points; CPU {:.1} MVoxel/s \
                  (survey + this pass {:.1}; gradient pass {:.1}, ratio {:.3})",

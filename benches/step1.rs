@@ -24,6 +24,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+mod common;
+
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Parser;
 use ctmesh::cli::{Cli, Command};
@@ -164,17 +166,6 @@ fn reset_peak_rss() -> bool {
     std::fs::write("/proc/self/clear_refs", "5").is_ok()
 }
 
-/// CPU time of this process (all threads) or of the calling thread, in seconds.
-fn cpu_seconds(clock: libc::clockid_t) -> f64 {
-    let mut t = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec to the valid pointer it is given.
-    unsafe { libc::clock_gettime(clock, &mut t) };
-    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
-}
-
 #[derive(Clone, Copy)]
 struct Measure {
     wall: f64,
@@ -205,10 +196,10 @@ fn measure<T>(f: impl FnOnce() -> Result<T>) -> Result<(Measure, T)> {
     reset_peak_rss();
     let sampler = AnonSampler::start();
     let t0 = Instant::now();
-    let c0 = cpu_seconds(libc::CLOCK_PROCESS_CPUTIME_ID);
+    let c0 = common::cpu_seconds_of(libc::CLOCK_PROCESS_CPUTIME_ID);
     let r = f()?;
     let wall = t0.elapsed().as_secs_f64();
-    let cpu = cpu_seconds(libc::CLOCK_PROCESS_CPUTIME_ID) - c0;
+    let cpu = common::cpu_seconds_of(libc::CLOCK_PROCESS_CPUTIME_ID) - c0;
     let peak_anon = sampler.finish();
     Ok((
         Measure {
@@ -249,28 +240,11 @@ fn gradient_magnitude(volume: &dyn Volume, grid: &BrickGrid, driver: &Driver) ->
         grid,
         |b: &BrickData, _: &mut ()| {
             let (sample, core, s) = (&b.brick.sample, &b.brick.core, &b.values);
-            let st = sample.strides();
-            let nx = core.shape()[0] as usize;
             let mut total = 0.0f64;
             for z in core.min[2]..core.max[2] {
                 for y in core.min[1]..core.max[1] {
-                    let i0 = sample.offset_of([core.min[0], y, z]);
-                    let (xm, xp) = (&s[i0 - 1..i0 - 1 + nx], &s[i0 + 1..i0 + 1 + nx]);
-                    let (ym, yp) = (
-                        &s[i0 - st[1]..i0 - st[1] + nx],
-                        &s[i0 + st[1]..i0 + st[1] + nx],
-                    );
-                    let (zm, zp) = (
-                        &s[i0 - st[2]..i0 - st[2] + nx],
-                        &s[i0 + st[2]..i0 + st[2] + nx],
-                    );
                     let mut row = 0.0f32;
-                    for x in 0..nx {
-                        let gx = (xp[x] - xm[x]) * half[0];
-                        let gy = (yp[x] - ym[x]) * half[1];
-                        let gz = (zp[x] - zm[x]) * half[2];
-                        row += (gx * gx + gy * gy + gz * gz).sqrt();
-                    }
+                    common::gradient_row(s, sample, core, (y, z), half, |_, g| row += g);
                     total += row as f64;
                 }
             }
@@ -383,7 +357,7 @@ fn main() -> Result<()> {
     let mut buf = Vec::new();
     for _ in 0..args.repeat {
         for (clear, best) in reader_cpu.iter_mut().enumerate() {
-            let c0 = cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID);
+            let c0 = common::cpu_seconds_of(libc::CLOCK_THREAD_CPUTIME_ID);
             for b in grid.bricks() {
                 if clear == 0 {
                     buf.clear();
@@ -391,7 +365,7 @@ fn main() -> Result<()> {
                 buf.resize(b.sample.len() as usize, 0.0);
                 vol.read_box(&b.sample, &mut buf);
             }
-            *best = best.min(cpu_seconds(libc::CLOCK_THREAD_CPUTIME_ID) - c0);
+            *best = best.min(common::cpu_seconds_of(libc::CLOCK_THREAD_CPUTIME_ID) - c0);
         }
     }
     let samples = grid.bricks().map(|b| b.sample.len()).sum::<u64>() as f64;
