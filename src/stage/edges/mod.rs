@@ -144,16 +144,9 @@ pub struct EdgeParams {
     /// When the hysteresis thresholds are known: drop, before the sub-voxel work, the local
     /// components the hysteresis would drop anyway (see [`Prune`]).
     pub prune: Option<Prune>,
-    /// [`survey`] looks at one slab of [`SURVEY_SLAB`] planes in `survey_every` only: the
-    /// planes `z` (global) with `(z / SURVEY_SLAB) % survey_every == 0`, the same whatever the
-    /// brick; 1 (or 0): every plane. Its histogram and blur samples are then those of that
-    /// share of the volume, for a share of the cost.
-    /// (`ctmesh extract` surveys whole slabs as bricks of their own instead, see
-    /// `pipeline::extract::SURVEY_EVERY`, so that the planes it skips are not even read.)
-    pub survey_every: u64,
 }
 
-/// The planes of a survey slab (see [`EdgeParams::survey_every`]).
+/// The planes of a slab of `ctmesh extract`'s survey (`pipeline::extract::SURVEY_EVERY`).
 pub const SURVEY_SLAB: i64 = 16;
 
 /// Hysteresis thresholds for pruning inside [`detect`]: the maxima are joined into local
@@ -184,7 +177,6 @@ impl EdgeParams {
             blur_floor: 0.0,
             blur_every: BLUR_EVERY,
             prune: None,
-            survey_every: 1,
         }
     }
 
@@ -472,7 +464,7 @@ pub struct Survey {
     /// Blur samples of the edge-voxels with `|g| > params.blur_floor` chosen by
     /// `params.blur_every` (the same points, with the same values, as [`detect`] gives).
     pub blur: Vec<BlurSample>,
-    /// `|g|` of every core voxel (of the surveyed planes, [`EdgeParams::survey_every`]), for
+    /// `|g|` of every core voxel, for
     /// the noise floor of `T_low` ([`sigma::noise_low`]).
     pub histogram: sigma::GradientHistogram,
     pub stats: EdgeStats,
@@ -840,111 +832,82 @@ fn run(
     ring.reset(grad_extent);
     scratch.maxima.clear();
     let surveying = survey.is_some();
-    // The planes of the core to sweep: all of them, or the survey's slabs.
-    let every = if surveying {
-        params.survey_every.max(1) as i64
-    } else {
-        1
-    };
-    let mut segments = Vec::new();
-    if every == 1 {
-        segments.push((core.min[2], core.max[2]));
-    } else {
-        let mut slab = core.min[2].div_euclid(SURVEY_SLAB);
-        while slab * SURVEY_SLAB < core.max[2] {
-            if slab % every == 0 {
-                let (a, b) = (slab * SURVEY_SLAB, (slab + 1) * SURVEY_SLAB);
-                let (a, b) = (a.max(core.min[2]), b.min(core.max[2]));
-                // Adjacent slabs make one segment.
-                match segments.last_mut() {
-                    Some((_, end)) if *end == a => *end = b,
-                    _ => segments.push((a, b)),
-                }
-            }
-            slab += 1;
-        }
-    }
-    for (z0, z1) in segments {
-        let part = Extent::new(
-            [core.min[0], core.min[1], z0],
-            [core.max[0], core.max[1], z1],
+    // The planes of the core, swept once.
+    let (z0, z1) = (core.min[2], core.max[2]);
+    let in_part = |z: i64| z >= z0 && z < z1;
+    scratch.next.clear();
+    scratch.candidates.clear();
+    let mut done = scratch.maxima.len();
+    ring.seek(z0 - 2);
+    for z in z0 - 2..z1 + 2 {
+        debug_assert_eq!(ring.next_plane(), z);
+        ring.push_plane(
+            &ctx.field,
+            half,
+            Some(Scan {
+                core,
+                floor2,
+                candidates: &mut scratch.next,
+                hist: survey.as_deref_mut(),
+            }),
         );
-        let in_part = |z: i64| z >= z0 && z < z1;
-        scratch.next.clear();
-        scratch.candidates.clear();
-        let mut done = scratch.maxima.len();
-        ring.seek(z0 - 2);
-        for z in z0 - 2..z1 + 2 {
-            // The survey's slabs lie SURVEY_SLAB planes apart or more: nothing is held twice.
-            debug_assert_eq!(ring.next_plane(), z);
-            ring.push_plane(
-                &ctx.field,
-                half,
-                Some(Scan {
-                    core: &part,
-                    floor2,
-                    candidates: &mut scratch.next,
-                    hist: survey.as_deref_mut(),
-                }),
-            );
-            out.stats.candidates += scratch.next.len() as u64;
-            let zn = z - 1;
-            if in_part(zn) {
-                let planes = ring.planes(zn);
-                if surveying {
-                    // The survey uses the sampled maxima only: no need to test the others.
-                    scratch
-                        .candidates
-                        .retain(|c| ctx.sampled(global_index(params.dims, [c.x, c.y, zn])));
-                }
-                let mut push = |c: &Candidate, (m, a, cc): (f64, f64, f64)| {
-                    let v = [c.x, c.y, zn];
-                    scratch.maxima.push(Maximum {
-                        q: c.q,
-                        v,
-                        index: global_index(params.dims, v),
-                        m,
-                        a,
-                        c: cc,
-                    });
-                };
-                // Four candidates at a time: their long chains of roots, divisions and
-                // interpolations then overlap.
-                let origin = ring.around(&planes, 0);
-                let mut quads = scratch.candidates.chunks_exact(4);
-                for q in &mut quads {
-                    let (m, a, cc) = ctx.suppression4(&origin, [q[0].q, q[1].q, q[2].q, q[3].q]);
-                    for l in 0..4 {
-                        if is_maximum(m[l], a[l], cc[l]) {
-                            push(&q[l], (m[l], a[l], cc[l]));
-                        }
-                    }
-                }
-                for c in quads.remainder() {
-                    if let Some(mac) = ctx.maximum(&ring.around(&planes, c.q)) {
-                        push(c, mac);
+        out.stats.candidates += scratch.next.len() as u64;
+        let zn = z - 1;
+        if in_part(zn) {
+            let planes = ring.planes(zn);
+            if surveying {
+                // The survey uses the sampled maxima only: no need to test the others.
+                scratch
+                    .candidates
+                    .retain(|c| ctx.sampled(global_index(params.dims, [c.x, c.y, zn])));
+            }
+            let mut push = |c: &Candidate, (m, a, cc): (f64, f64, f64)| {
+                let v = [c.x, c.y, zn];
+                scratch.maxima.push(Maximum {
+                    q: c.q,
+                    v,
+                    index: global_index(params.dims, v),
+                    m,
+                    a,
+                    c: cc,
+                });
+            };
+            // Four candidates at a time: their long chains of roots, divisions and
+            // interpolations then overlap.
+            let origin = ring.around(&planes, 0);
+            let mut quads = scratch.candidates.chunks_exact(4);
+            for q in &mut quads {
+                let (m, a, cc) = ctx.suppression4(&origin, [q[0].q, q[1].q, q[2].q, q[3].q]);
+                for l in 0..4 {
+                    if is_maximum(m[l], a[l], cc[l]) {
+                        push(&q[l], (m[l], a[l], cc[l]));
                     }
                 }
             }
-            std::mem::swap(&mut scratch.candidates, &mut scratch.next);
-            scratch.next.clear();
-            if surveying && in_part(z - 2) {
-                let planes = ring.planes(z - 2);
-                // The maxima of plane z − 1 (found just above) wait for the next plane.
-                for mx in scratch.maxima[done..]
-                    .iter()
-                    .take_while(|mx| mx.v[2] == z - 2)
-                {
-                    let p = ctx.point(
-                        &ring.around(&planes, mx.q),
-                        mx,
-                        None,
-                        &mut phi,
-                        &mut out.stats,
-                    );
-                    out.points.push(p);
-                    done += 1;
+            for c in quads.remainder() {
+                if let Some(mac) = ctx.maximum(&ring.around(&planes, c.q)) {
+                    push(c, mac);
                 }
+            }
+        }
+        std::mem::swap(&mut scratch.candidates, &mut scratch.next);
+        scratch.next.clear();
+        if surveying && in_part(z - 2) {
+            let planes = ring.planes(z - 2);
+            // The maxima of plane z − 1 (found just above) wait for the next plane.
+            for mx in scratch.maxima[done..]
+                .iter()
+                .take_while(|mx| mx.v[2] == z - 2)
+            {
+                let p = ctx.point(
+                    &ring.around(&planes, mx.q),
+                    mx,
+                    None,
+                    &mut phi,
+                    &mut out.stats,
+                );
+                out.points.push(p);
+                done += 1;
             }
         }
     }
@@ -1054,109 +1017,4 @@ fn run(
         i = e;
     }
     Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::grid::BrickGrid;
-
-    /// A blurred ball (radius 9) in a 22×19×44 box with noise: edges in every slab.
-    fn scene() -> (Extent, Vec<f32>) {
-        let vol = Extent::from_dims([22, 19, 44]);
-        let vals = vol
-            .points()
-            .map(|p| {
-                let d = [
-                    p[0] as f64 - 10.3,
-                    p[1] as f64 - 9.1,
-                    (p[2] as f64 - 21.7) * 0.5,
-                ];
-                let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                let noise = (mix(global_index([22, 19, 44], p)) % 1000) as f64 - 500.0;
-                (1000.0 + 11000.0 * 0.5 * (1.0 - ((r - 9.0) / 1.2).tanh()) + noise) as f32
-            })
-            .collect();
-        (vol, vals)
-    }
-
-    fn samples_of(vol: &Extent, vals: &[f32], ext: &Extent) -> Vec<f32> {
-        let d = vol.shape().map(|s| s as i64);
-        ext.points()
-            .map(|p| {
-                let c: [i64; 3] = std::array::from_fn(|a| p[a].clamp(0, d[a] - 1));
-                vals[vol.offset_of(c)]
-            })
-            .collect()
-    }
-
-    #[test]
-    fn survey_slabs_are_the_same_planes_for_every_brick_shape() {
-        let (vol, vals) = scene();
-        let dims = vol.shape();
-        let base = EdgeParams {
-            blur_floor: 1500.0,
-            blur_every: 2,
-            ..EdgeParams::new(dims, [1.0; 3])
-        };
-        // Slabs 0 and 2 of SURVEY_SLAB = 16 planes: z in [0, 16) and [32, 44).
-        let sliced = EdgeParams {
-            survey_every: 2,
-            ..base.clone()
-        };
-        let surveyed = |z: i64| (z / SURVEY_SLAB) % 2 == 0;
-        let run = |params: &EdgeParams, core: [u64; 3]| {
-            let grid = BrickGrid::new(dims, core, halo(params));
-            let mut scratch = EdgeScratch::default();
-            let mut hist = GradientHistogram::default();
-            let mut blur = Vec::new();
-            for b in grid.bricks() {
-                let s = samples_of(&vol, &vals, &b.sample);
-                let sv = survey(&s, &b.sample, &b.core, params, &mut scratch).unwrap();
-                hist.merge(&sv.histogram);
-                blur.extend(sv.blur.iter().map(|b| (b.g.to_bits(), b.sigma.to_bits())));
-            }
-            blur.sort();
-            (hist, blur)
-        };
-        // What the full survey sees on the surveyed planes, from detect's points.
-        let mut scratch = EdgeScratch::default();
-        let whole = vol.pad_by(halo(&base));
-        let all = detect(
-            &samples_of(&vol, &vals, &whole),
-            &whole,
-            &vol,
-            &base,
-            base.blur_floor,
-            &mut scratch,
-        )
-        .unwrap();
-        let mut want: Vec<_> = all
-            .points
-            .iter()
-            .filter(|p| surveyed(crate::grid::global_coord(dims, p.index)[2]))
-            .filter_map(|p| p.blur_sample())
-            .map(|b| (b.g.to_bits(), b.sigma.to_bits()))
-            .collect();
-        want.sort();
-        let planes = (0..dims[2] as i64).filter(|&z| surveyed(z)).count() as u64;
-        let (full_hist, full_blur) = run(&base, [22, 19, 44]);
-        assert!(want.len() > 20 && want.len() < full_blur.len());
-        for core in [
-            [22, 19, 44],
-            [8, 8, 8],
-            [7, 19, 10],
-            [22, 5, 17],
-            [8, 16, 12],
-        ] {
-            let (hist, blur) = run(&sliced, core);
-            assert_eq!(blur, want, "core {core:?}: blur samples");
-            assert_eq!(hist.total(), dims[0] * dims[1] * planes, "core {core:?}");
-            assert_ne!(hist, full_hist);
-        }
-        let (h1, _) = run(&sliced, [22, 19, 44]);
-        for core in [[8, 8, 8], [7, 19, 10]] {
-            assert_eq!(run(&sliced, core).0, h1, "core {core:?}: histogram");
-        }
-    }
 }
