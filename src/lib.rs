@@ -34,6 +34,7 @@ pub mod mesh;
 pub mod phantom;
 pub mod picture;
 pub mod pipeline;
+pub mod simd;
 pub mod stage;
 pub mod stats;
 pub mod volume;

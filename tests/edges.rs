@@ -659,6 +659,33 @@ fn edge_points_are_bit_identical_for_every_brick_shape_and_thread_count() {
 }
 
 #[test]
+fn the_avx2_kernels_give_the_baseline_kernels_bits() {
+    // ctmesh::simd compiles the hot kernels twice and picks AVX2 where the CPU has it; the
+    // two must agree to the bit (no fused multiply-add, no reassociation), or the output
+    // would depend on the machine.
+    let vol = scene();
+    let dims = vol.dims();
+    let floor = 30.0;
+    assert!(
+        !cfg!(target_arch = "x86_64") || ctmesh::simd::avx2(),
+        "this x86-64 CPU has no AVX2: the comparison below would be of the baseline with itself"
+    );
+    for (name, params) in option_sets(dims) {
+        let (fast, fast_stats) = detect_all(&vol, [17, 23, 31], &params, floor);
+        ctmesh::simd::force_portable(true);
+        assert!(!ctmesh::simd::avx2());
+        let (base, base_stats) = detect_all(&vol, [17, 23, 31], &params, floor);
+        ctmesh::simd::force_portable(false);
+        assert!(fast.len() > 1000, "{name}: too few points to test");
+        assert!(
+            fast.iter().map(bits).eq(base.iter().map(bits)),
+            "{name}: the AVX2 and baseline kernels differ"
+        );
+        assert_eq!(fast_stats, base_stats, "{name}");
+    }
+}
+
+#[test]
 fn pruning_keeps_exactly_what_the_hysteresis_keeps_for_every_brick_shape() {
     let vol = scene();
     let dims = vol.dims();

@@ -75,42 +75,45 @@ impl std::fmt::Display for DType {
     }
 }
 
-/// Converts `out.len()` voxels stored in `bytes` (exactly `out.len() · dtype.size()` bytes)
-/// to f32. One match per call, a tight loop per type.
-pub fn decode_into(dtype: DType, endian: Endian, bytes: &[u8], out: &mut [f32]) {
-    assert_eq!(
-        bytes.len(),
-        out.len() * dtype.size(),
-        "decode_into: length mismatch"
-    );
-    macro_rules! conv {
-        ($t:ty, $n:expr) => {{
-            let it = bytes.chunks_exact($n).zip(out.iter_mut());
-            match endian {
-                Endian::Little => {
-                    it.for_each(|(b, o)| *o = <$t>::from_le_bytes(b.try_into().unwrap()) as f32)
+crate::simd::kernel! {
+    /// Converts `out.len()` voxels stored in `bytes` (exactly `out.len() · dtype.size()` bytes)
+    /// to f32. One match per call, a tight loop per type; compiled for AVX2 too, chosen at run
+    /// time (exact conversions either way).
+    pub fn decode_into(dtype: DType, endian: Endian, bytes: &[u8], out: &mut [f32]) {
+        assert_eq!(
+            bytes.len(),
+            out.len() * dtype.size(),
+            "decode_into: length mismatch"
+        );
+        macro_rules! conv {
+            ($t:ty, $n:expr) => {{
+                let it = bytes.chunks_exact($n).zip(out.iter_mut());
+                match endian {
+                    Endian::Little => {
+                        it.for_each(|(b, o)| *o = <$t>::from_le_bytes(b.try_into().unwrap()) as f32)
+                    }
+                    Endian::Big => {
+                        it.for_each(|(b, o)| *o = <$t>::from_be_bytes(b.try_into().unwrap()) as f32)
+                    }
                 }
-                Endian::Big => {
-                    it.for_each(|(b, o)| *o = <$t>::from_be_bytes(b.try_into().unwrap()) as f32)
-                }
-            }
-        }};
-    }
-    match dtype {
-        DType::U8 => bytes
-            .iter()
-            .zip(out.iter_mut())
-            .for_each(|(b, o)| *o = *b as f32),
-        DType::I8 => bytes
-            .iter()
-            .zip(out.iter_mut())
-            .for_each(|(b, o)| *o = *b as i8 as f32),
-        DType::U16 => conv!(u16, 2),
-        DType::I16 => conv!(i16, 2),
-        DType::U32 => conv!(u32, 4),
-        DType::I32 => conv!(i32, 4),
-        DType::F32 => conv!(f32, 4),
-        DType::F64 => conv!(f64, 8),
+            }};
+        }
+        match dtype {
+            DType::U8 => bytes
+                .iter()
+                .zip(out.iter_mut())
+                .for_each(|(b, o)| *o = *b as f32),
+            DType::I8 => bytes
+                .iter()
+                .zip(out.iter_mut())
+                .for_each(|(b, o)| *o = *b as i8 as f32),
+            DType::U16 => conv!(u16, 2),
+            DType::I16 => conv!(i16, 2),
+            DType::U32 => conv!(u32, 4),
+            DType::I32 => conv!(i32, 4),
+            DType::F32 => conv!(f32, 4),
+            DType::F64 => conv!(f64, 8),
+        }
     }
 }
 

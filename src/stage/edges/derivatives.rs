@@ -26,7 +26,7 @@ impl<'a> Field<'a> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn offset(&self, p: [i64; 3]) -> usize {
         self.extent.offset_of(p)
     }
@@ -195,11 +195,7 @@ impl GradientRing {
             let gx = &mut self.gx[o0..o0 + nx];
             let gy = &mut self.gy[o0..o0 + nx];
             let gz = &mut self.gz[o0..o0 + nx];
-            for x in 0..nx {
-                gx[x] = (xp[x] - xm[x]) * half[0];
-                gy[x] = (yp[x] - ym[x]) * half[1];
-                gz[x] = (zp[x] - zm[x]) * half[2];
-            }
+            gradient_row([xm, xp, ym, yp, zm, zp], half, [gx, gy, gz]);
             let (Some((y0, y1, cx0, cx1)), Some(s)) = (scan_rows, scan.as_mut()) else {
                 continue;
             };
@@ -208,41 +204,16 @@ impl GradientRing {
             }
             let (gx, gy, gz) = (&gx[cx0..cx1], &gy[cx0..cx1], &gz[cx0..cx1]);
             let m2 = &mut m2_row[..cx1 - cx0];
-            for (((m, &a), &b), &c) in m2.iter_mut().zip(gx).zip(gy).zip(gz) {
-                *m = a * a + b * b + c * c;
-            }
-            // The candidates, eight voxels to a test: most voxels of a CT volume lie inside
-            // materials, where a test per voxel would be noise to the branch predictor.
-            let q0 = (row * nx + cx0) as u32;
-            let x0 = region.min[0] + cx0 as i64;
-            let floor2 = s.floor2;
-            let mut push = |i: usize| {
-                s.candidates.push(Candidate {
-                    x: x0 + i as i64,
-                    y,
-                    q: q0 + i as u32,
-                })
-            };
-            let mut chunks = m2.chunks_exact(8);
-            for (c, chunk) in (&mut chunks).enumerate() {
-                if chunk.iter().fold(false, |any, &m| any | (m > floor2)) {
-                    let mask = chunk
-                        .iter()
-                        .enumerate()
-                        .fold(0u32, |mask, (j, &m)| mask | ((m > floor2) as u32) << j);
-                    let mut mask = mask;
-                    while mask != 0 {
-                        push(c * 8 + mask.trailing_zeros() as usize);
-                        mask &= mask - 1;
-                    }
-                }
-            }
-            let rest = m2.len() - chunks.remainder().len();
-            for (j, &m) in chunks.remainder().iter().enumerate() {
-                if m > floor2 {
-                    push(rest + j);
-                }
-            }
+            magnitude_row([gx, gy, gz], m2);
+            // The candidates' x, y and ring offsets follow from their place in the row.
+            candidates_row(
+                m2,
+                s.floor2,
+                region.min[0] + cx0 as i64,
+                y,
+                (row * nx + cx0) as u32,
+                s.candidates,
+            );
             if let Some(h) = s.hist.as_deref_mut() {
                 for &m in m2.iter() {
                     h.add_squared(m);
@@ -275,6 +246,68 @@ impl GradientRing {
     }
 }
 
+crate::simd::kernel! {
+    /// Central differences along a row: `g_i = (f(x + e_i) − f(x − e_i)) · half_i`, `rows` the
+    /// field rows at `x ∓ e_x, y ∓ 1, z ∓ 1`. Compiled for AVX2 too, chosen at run time (the
+    /// same IEEE operations, so the same bits; likewise [`magnitude_row`] and
+    /// [`candidates_row`]).
+    fn gradient_row(rows: [&[f32]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
+        let [xm, xp, ym, yp, zm, zp] = rows;
+        let [gx, gy, gz] = out;
+        let n = gx.len();
+        let (xm, xp, ym, yp, zm, zp) = (&xm[..n], &xp[..n], &ym[..n], &yp[..n], &zm[..n], &zp[..n]);
+        let (gy, gz) = (&mut gy[..n], &mut gz[..n]);
+        for x in 0..n {
+            gx[x] = (xp[x] - xm[x]) * half[0];
+            gy[x] = (yp[x] - ym[x]) * half[1];
+            gz[x] = (zp[x] - zm[x]) * half[2];
+        }
+    }
+}
+
+crate::simd::kernel! {
+    /// `|g|²` along a row.
+    fn magnitude_row(g: [&[f32]; 3], m2: &mut [f32]) {
+        let n = m2.len();
+        let (gx, gy, gz) = (&g[0][..n], &g[1][..n], &g[2][..n]);
+        for x in 0..n {
+            m2[x] = gx[x] * gx[x] + gy[x] * gy[x] + gz[x] * gz[x];
+        }
+    }
+}
+
+crate::simd::kernel! {
+    /// The voxels of a row with `|g|² > floor2` as candidates (`x0, y`: the first voxel's
+    /// coordinates, `q0` its ring offset), eight voxels to a test: most voxels of a CT volume
+    /// lie inside materials, where a test per voxel would be noise to the branch predictor.
+    fn candidates_row(m2: &[f32], floor2: f32, x0: i64, y: i64, q0: u32, out: &mut Vec<Candidate>) {
+        let mut push = |i: usize| {
+            out.push(Candidate {
+                x: x0 + i as i64,
+                y,
+                q: q0 + i as u32,
+            })
+        };
+        let mut chunks = m2.chunks_exact(8);
+        for (c, chunk) in (&mut chunks).enumerate() {
+            let mut mask = chunk
+                .iter()
+                .enumerate()
+                .fold(0u32, |mask, (j, &m)| mask | ((m > floor2) as u32) << j);
+            while mask != 0 {
+                push(c * 8 + mask.trailing_zeros() as usize);
+                mask &= mask - 1;
+            }
+        }
+        let rest = m2.len() - chunks.remainder().len();
+        for (j, &m) in chunks.remainder().iter().enumerate() {
+            if m > floor2 {
+                push(rest + j);
+            }
+        }
+    }
+}
+
 /// The gradient around one voxel `v` of a [`GradientRing`]: offsets of `v + (0, 0, dz)` for
 /// `dz = −2..=2`.
 #[derive(Clone, Copy)]
@@ -288,14 +321,14 @@ pub struct Around<'a> {
 
 impl Around<'_> {
     /// The array offset of `v + d`, `d` within ±2 on z.
-    #[inline]
+    #[inline(always)]
     pub fn offset(&self, d: [isize; 3]) -> usize {
         (self.plane[(d[2] + 2) as usize] as isize + d[0] + d[1] * self.sy as isize) as usize
     }
 
     /// The array offset of `v + q + d`, `q` an in-plane offset (this the gradient around
     /// the plane's origin).
-    #[inline]
+    #[inline(always)]
     pub fn offset_from(&self, q: u32, d: [isize; 3]) -> usize {
         ((self.plane[(d[2] + 2) as usize] + q as usize) as isize + d[0] + d[1] * self.sy as isize)
             as usize

@@ -384,7 +384,7 @@ fn mix(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
-#[inline]
+#[inline(always)]
 fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
@@ -412,6 +412,60 @@ fn negated(v: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
 #[inline]
 fn offset_by(o: usize, d: [isize; 3], sy: usize, sz: usize) -> usize {
     (o as isize + d[0] + d[1] * sy as isize + d[2] * sz as isize) as usize
+}
+
+/// [`Ctx::line`]'s `|g|` and `t·dir` at four voxels of one plane (`q`, offsets in the plane
+/// whose origin `g` is around), lane by lane with the same arithmetic.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn lines4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> ([f64; 4], [[f64; 4]; 3]) {
+    let mut gv = [[0.0f64; 4]; 3];
+    for l in 0..4 {
+        let o = g.offset_from(q[l], [0, 0, 0]);
+        gv[0][l] = g.gx[o] as f64;
+        gv[1][l] = g.gy[o] as f64;
+        gv[2][l] = g.gz[o] as f64;
+    }
+    let mut m = [0.0f64; 4];
+    let mut delta = [[0.0f64; 4]; 3];
+    for l in 0..4 {
+        let ml = norm([gv[0][l], gv[1][l], gv[2][l]]);
+        let inv = 1.0 / ml;
+        let e = [gv[0][l] * inv, gv[1][l] * inv, gv[2][l] * inv];
+        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
+        let t = d / emax;
+        for i in 0..3 {
+            delta[i][l] = e[i] * s[i] * t;
+        }
+        m[l] = ml;
+    }
+    (m, delta)
+}
+
+crate::simd::kernel! {
+    /// The non-maximum suppression's `(|g(v)|, |g(u−)|, |g(u+)|)` at four voxels
+    /// ([`Ctx::suppression4`]; `d` the smallest spacing, `s` the inverse spacings).
+    fn suppression4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> ([f64; 4], [f64; 4], [f64; 4]) {
+        let (m, delta) = lines4(g, q, d, s);
+        let (c, a) = (
+            interpolate_gradient4(g, q, &delta),
+            interpolate_gradient4(g, q, &negated(&delta)),
+        );
+        (m, norm4(&a), norm4(&c))
+    }
+}
+
+crate::simd::kernel! {
+    /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels ([`Ctx::cubic4`]).
+    fn cubic_norms4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> [(f64, f64); 4] {
+        let (_, delta) = lines4(g, q, d, s);
+        let (c, a) = (
+            interpolate_gradient_cubic4(g, q, &delta),
+            interpolate_gradient_cubic4(g, q, &negated(&delta)),
+        );
+        let (a, c) = (norm4(&a), norm4(&c));
+        [(a[0], c[0]), (a[1], c[1]), (a[2], c[2]), (a[3], c[3])]
+    }
 }
 
 /// Step 1 on one brick: the edge-voxels of `core` with `|g| > floor` (gradient units: CT value
@@ -545,40 +599,14 @@ impl Ctx<'_> {
     /// makes.
     #[inline]
     fn suppression4(&self, g: &Around, q: [u32; 4]) -> ([f64; 4], [f64; 4], [f64; 4]) {
-        let mut m = [0.0f64; 4];
-        let mut delta = [[0.0f64; 4]; 3];
-        for l in 0..4 {
-            let o = g.offset_from(q[l], [0, 0, 0]);
-            let (ml, _, _, _, dl) = self.line([g.gx[o] as f64, g.gy[o] as f64, g.gz[o] as f64]);
-            m[l] = ml;
-            for i in 0..3 {
-                delta[i][l] = dl[i];
-            }
-        }
-        let (c, a) = (
-            interpolate_gradient4(g, q, &delta),
-            interpolate_gradient4(g, q, &negated(&delta)),
-        );
-        (m, norm4(&a), norm4(&c))
+        suppression4(g, q, self.d, self.inv_spacing)
     }
 
     /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels of one plane (`q`, offsets in the
     /// plane whose origin `g` is around), lane by lane: the values [`Ctx::point`] computes.
+    #[inline]
     fn cubic4(&self, g: &Around, q: [u32; 4]) -> [(f64, f64); 4] {
-        let mut delta = [[0.0f64; 4]; 3];
-        for l in 0..4 {
-            let o = g.offset_from(q[l], [0, 0, 0]);
-            let (_, _, _, _, dl) = self.line([g.gx[o] as f64, g.gy[o] as f64, g.gz[o] as f64]);
-            for i in 0..3 {
-                delta[i][l] = dl[i];
-            }
-        }
-        let (c, a) = (
-            interpolate_gradient_cubic4(g, q, &delta),
-            interpolate_gradient_cubic4(g, q, &negated(&delta)),
-        );
-        let (a, c) = (norm4(&a), norm4(&c));
-        [(a[0], c[0]), (a[1], c[1]), (a[2], c[2]), (a[3], c[3])]
+        cubic_norms4(g, q, self.d, self.inv_spacing)
     }
 
     #[inline]

@@ -19,7 +19,7 @@ use super::derivatives::Around;
 
 /// The cell (`-1`: `[v−1, v]`, `0`: `[v, v+1]`) and the fraction inside it for a displacement
 /// `delta` (voxels, within `[−1, 1]`) from `v`.
-#[inline]
+#[inline(always)]
 pub fn cell(delta: f64) -> (isize, f64) {
     if delta < 0.0 {
         (-1, delta + 1.0)
@@ -28,7 +28,7 @@ pub fn cell(delta: f64) -> (isize, f64) {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn lerp(a: f64, b: f64, t: f64) -> f64 {
     a + (b - a) * t
 }
@@ -42,7 +42,7 @@ pub fn trilinear(c: &[f64; 8], f: [f64; 3]) -> f64 {
 }
 
 /// The cells and fractions of displacement `delta` from `v`.
-#[inline]
+#[inline(always)]
 pub fn cells(delta: [f64; 3]) -> ([isize; 3], [f64; 3]) {
     let c = [cell(delta[0]), cell(delta[1]), cell(delta[2])];
     ([c[0].0, c[1].0, c[2].0], [c[0].1, c[1].1, c[2].1])
@@ -80,15 +80,15 @@ fn trilinear_in(arr: &[f32], p0: usize, p1: usize, sy: usize, f: [f64; 3]) -> f6
     trilinear(&c, f)
 }
 
-/// [`interpolate_gradient`] at four voxels of one plane at once: `g` the gradient around the
-/// plane's origin (in-plane offset 0), `q[l]` the voxels' in-plane offsets, `delta[axis][l]`
-/// their displacements. Written lane by lane so that the four run side by side (in vector
-/// registers where the compiler can): each lane's arithmetic is exactly that of
-/// [`interpolate_gradient`], so are its results, to the bit.
-// Lanes are indexed in step across several arrays on purpose: that is what lets them run
-// side by side.
+/// [`interpolate_gradient`] at four voxels of one plane at once: `g` the gradient around
+/// the plane's origin (in-plane offset 0), `q[l]` the voxels' in-plane offsets,
+/// `delta[axis][l]` their displacements. Written lane by lane so that the four run side
+/// by side in vector registers (see [`crate::simd`]): each lane's arithmetic is exactly
+/// that of [`interpolate_gradient`], so are its results, to the bit.
+// Lanes are indexed in step across several arrays on purpose: that is what lets them
+// run side by side.
 #[allow(clippy::needless_range_loop)]
-#[inline]
+#[inline(always)]
 pub fn interpolate_gradient4(g: &Around, q: [u32; 4], delta: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
     let mut f = [[0.0f64; 4]; 3];
     let mut p0 = [0usize; 4];
@@ -169,71 +169,66 @@ pub fn block_trilinear(block: &[f64; 27], delta: [f64; 3]) -> f64 {
 
 /// The gradient vector interpolated by tricubic Catmull-Rom at `v + delta`, `g` the gradient
 /// around `v` (which must hold `v ± 2`).
+#[inline(always)]
 pub fn interpolate_gradient_cubic(g: &Around, delta: [f64; 3]) -> [f64; 3] {
     let (b, f) = cells(delta);
     let (wx, wy, wz) = (catmull_rom(f[0]), catmull_rom(f[1]), catmull_rom(f[2]));
-    // The first of the 4×4×4 nodes: one before the cell on each axis.
-    let mut acc = [0.0f64; 3];
+    // The weights of the 4×4 rows of nodes, and the first node of each plane of them: one
+    // before the cell on each axis.
+    let mut wzy = [0.0f64; 16];
     for (k, wzk) in wz.iter().enumerate() {
-        let first = g.offset([b[0] - 1, b[1] - 1, b[2] - 1 + k as isize]);
         for (j, wyj) in wy.iter().enumerate() {
-            let w = wzk * wyj;
-            let r = first + j * g.sy;
-            for (a, arr) in acc.iter_mut().zip([g.gx, g.gy, g.gz]) {
-                let row = &arr[r..r + 4];
-                *a += w
-                    * (wx[0] * row[0] as f64
-                        + wx[1] * row[1] as f64
-                        + wx[2] * row[2] as f64
-                        + wx[3] * row[3] as f64);
+            wzy[4 * k + j] = wzk * wyj;
+        }
+    }
+    let first: [usize; 4] =
+        std::array::from_fn(|k| g.offset([b[0] - 1, b[1] - 1, b[2] - 1 + k as isize]));
+    [
+        cubic_in(g.gx, &first, g.sy, &wzy, &wx),
+        cubic_in(g.gy, &first, g.sy, &wzy, &wx),
+        cubic_in(g.gz, &first, g.sy, &wzy, &wx),
+    ]
+}
+
+/// One component of [`interpolate_gradient_cubic`]: the rows of four nodes weighted and
+/// summed node by node (a row is four lanes: no gathering), then the x weights.
+#[inline(always)]
+fn cubic_in(a: &[f32], first: &[usize; 4], sy: usize, wzy: &[f64; 16], wx: &[f64; 4]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for (k, &f) in first.iter().enumerate() {
+        for j in 0..4 {
+            let r = f + j * sy;
+            let row: &[f32; 4] = a[r..r + 4].try_into().expect("four nodes");
+            let w = wzy[4 * k + j];
+            for x in 0..4 {
+                acc[x] += w * row[x] as f64;
             }
         }
     }
-    acc
+    wx[0] * acc[0] + wx[1] * acc[1] + wx[2] * acc[2] + wx[3] * acc[3]
 }
 
-/// [`interpolate_gradient_cubic`] at four voxels of one plane at once, as
-/// [`interpolate_gradient4`]: the same arithmetic lane by lane, the same results to the bit.
-#[allow(clippy::needless_range_loop)]
-#[inline]
+/// [`interpolate_gradient_cubic`] at four voxels of one plane (`q`, offsets in the plane
+/// whose origin `g` is around), lane by lane: the same results to the bit (and with
+/// AVX2, [`crate::simd`]).
+#[inline(always)]
 pub fn interpolate_gradient_cubic4(
     g: &Around,
     q: [u32; 4],
     delta: &[[f64; 4]; 3],
 ) -> [[f64; 4]; 3] {
-    let mut w = [[[0.0f64; 4]; 4]; 3];
-    let mut first = [[0usize; 4]; 4];
+    let mut out = [[0.0f64; 4]; 3];
     for l in 0..4 {
-        let (b, f) = cells([delta[0][l], delta[1][l], delta[2][l]]);
+        let at = Around {
+            plane: g.plane.map(|p| p + q[l] as usize),
+            ..*g
+        };
+        let v = interpolate_gradient_cubic(&at, [delta[0][l], delta[1][l], delta[2][l]]);
         for i in 0..3 {
-            let c = catmull_rom(f[i]);
-            for n in 0..4 {
-                w[i][n][l] = c[n];
-            }
-        }
-        for (k, fk) in first.iter_mut().enumerate() {
-            fk[l] = g.offset_from(q[l], [b[0] - 1, b[1] - 1, b[2] - 1 + k as isize]);
+            out[i][l] = v[i];
         }
     }
-    let [wx, wy, wz] = w;
-    let mut acc = [[0.0f64; 4]; 3];
-    for k in 0..4 {
-        for j in 0..4 {
-            for (a, arr) in acc.iter_mut().zip([g.gx, g.gy, g.gz]) {
-                for l in 0..4 {
-                    let r = first[k][l] + j * g.sy;
-                    let row = &arr[r..r + 4];
-                    a[l] += wz[k][l]
-                        * wy[j][l]
-                        * (wx[0][l] * row[0] as f64
-                            + wx[1][l] * row[1] as f64
-                            + wx[2][l] * row[2] as f64
-                            + wx[3][l] * row[3] as f64);
-                }
-            }
-        }
-    }
-    acc
+    out
 }
 
 /// The maximum of the Gaussian through `a, b, c` at `−t, 0, t` (the vertex of the parabola
@@ -250,7 +245,7 @@ pub fn gaussian_offset(a: f64, b: f64, c: f64, t: f64) -> Option<f64> {
 
 /// Catmull-Rom weights of the nodes `−1, 0, 1, 2` at fraction `f` of the cell `[0, 1]`: the
 /// interpolating cubic, exact for quadratics, C¹.
-#[inline]
+#[inline(always)]
 pub fn catmull_rom(f: f64) -> [f64; 4] {
     let f2 = f * f;
     let f3 = f2 * f;
