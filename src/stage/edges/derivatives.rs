@@ -290,13 +290,16 @@ crate::simd::kernel! {
         };
         let mut chunks = m2.chunks_exact(8);
         for (c, chunk) in (&mut chunks).enumerate() {
-            let mut mask = chunk
-                .iter()
-                .enumerate()
-                .fold(0u32, |mask, (j, &m)| mask | ((m > floor2) as u32) << j);
-            while mask != 0 {
-                push(c * 8 + mask.trailing_zeros() as usize);
-                mask &= mask - 1;
+            // The test for any first: that is what the compiler makes one vector compare of.
+            if chunk.iter().fold(false, |any, &m| any | (m > floor2)) {
+                let mut mask = chunk
+                    .iter()
+                    .enumerate()
+                    .fold(0u32, |mask, (j, &m)| mask | ((m > floor2) as u32) << j);
+                while mask != 0 {
+                    push(c * 8 + mask.trailing_zeros() as usize);
+                    mask &= mask - 1;
+                }
             }
         }
         let rest = m2.len() - chunks.remainder().len();
@@ -386,11 +389,14 @@ pub fn phi_at(field: &Field, o: usize, steps: &Steps) -> f64 {
 }
 
 /// The gradient by fourth-order central differences at field offset `o` (stencil radius 2).
-#[inline]
+#[inline(always)]
 pub fn gradient4_at(field: &Field, o: usize, steps: &Steps) -> [f64; 3] {
     let f = field.values;
     let st = field.strides();
-    std::array::from_fn(|i| {
+    // A loop rather than `array::from_fn`, whose closure is not always inlined here (eight
+    // corners a point).
+    let mut g = [0.0f64; 3];
+    for i in 0..3 {
         let s = st[i];
         let (m2, m1, p1, p2) = (
             f[o - 2 * s] as f64,
@@ -398,8 +404,9 @@ pub fn gradient4_at(field: &Field, o: usize, steps: &Steps) -> [f64; 3] {
             f[o + s] as f64,
             f[o + 2 * s] as f64,
         );
-        (m2 - p2 + 8.0 * (p1 - m1)) * steps.twelfth[i]
-    })
+        g[i] = (m2 - p2 + 8.0 * (p1 - m1)) * steps.twelfth[i];
+    }
+    g
 }
 
 #[cfg(test)]
