@@ -387,8 +387,16 @@ pub fn step1(
     seconds[1] = clock.elapsed().as_secs_f64() - seconds[0];
 
     // Global: hysteresis across bricks.
-    let resolved = hysteresis::resolve(&grid, &seams)?;
-    drop(seams);
+    // (hysteresis::resolve, with each brick's links found in parallel.)
+    hysteresis::check(&grid, &seams)?;
+    let links: Vec<_> = driver.pool().install(|| {
+        (0..seams.len())
+            .into_par_iter()
+            .map(|b| hysteresis::seam_links(&grid, &seams, b))
+            .collect()
+    });
+    let resolved = hysteresis::join(&seams, &links);
+    drop((seams, links));
     let kept: Vec<Vec<bool>> = driver.pool().install(|| {
         locals
             .par_iter()

@@ -253,17 +253,25 @@ pub fn label_with(
 }
 
 /// Step 2: joins the seams of all bricks (`seams[b]` from brick `b` of `grid`) and returns,
-/// per brick and seam slot, whether the slot's global component is strong (kept).
+/// per brick and seam slot, whether the slot's global component is strong (kept). The
+/// same as [`check`], then [`seam_links`] of every brick (which the driver runs in
+/// parallel), then [`join`].
 pub fn resolve(grid: &BrickGrid, seams: &[Seam]) -> Result<Vec<Vec<bool>>, HysteresisError> {
+    check(grid, seams)?;
+    let links: Vec<_> = (0..seams.len())
+        .map(|b| seam_links(grid, seams, b))
+        .collect();
+    Ok(join(seams, &links))
+}
+
+/// That there is one seam per brick of `grid`, each of its brick's core.
+pub fn check(grid: &BrickGrid, seams: &[Seam]) -> Result<(), HysteresisError> {
     if seams.len() as u64 != grid.len() {
         return Err(HysteresisError::Count {
             got: seams.len(),
             want: grid.len(),
         });
     }
-    let dims = grid.volume.shape();
-    let mut offset = Vec::with_capacity(seams.len() + 1);
-    offset.push(0u32);
     for (b, s) in seams.iter().enumerate() {
         let want = grid.brick(b as u64).core;
         if s.core != want {
@@ -273,33 +281,55 @@ pub fn resolve(grid: &BrickGrid, seams: &[Seam]) -> Result<Vec<Vec<bool>>, Hyste
                 want,
             });
         }
+    }
+    Ok(())
+}
+
+/// The links of brick `b`'s seam points to their 26-neighbours in the seams of the bricks
+/// after it (each link between two bricks is found from the lower one): `(slot in b, brick,
+/// slot in that brick)`, in the order [`join`] unites them. `seams` must pass [`check`].
+pub fn seam_links(grid: &BrickGrid, seams: &[Seam], b: usize) -> Vec<(u32, u32, u32)> {
+    let dims = grid.volume.shape();
+    let s = &seams[b];
+    let mut links = Vec::new();
+    for &(index, slot) in &s.points {
+        let v = global_coord(dims, index);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let q = [v[0] + dx, v[1] + dy, v[2] + dz];
+                    if !grid.volume.contains(q) || s.core.contains(q) {
+                        continue;
+                    }
+                    let nb = grid.brick_of(q) as usize;
+                    if nb < b {
+                        continue;
+                    }
+                    let key = global_index(dims, q);
+                    let other = &seams[nb].points;
+                    if let Ok(k) = other.binary_search_by_key(&key, |e| e.0) {
+                        links.push((slot, nb as u32, other[k].1));
+                    }
+                }
+            }
+        }
+    }
+    links
+}
+
+/// Unites the seam slots along `links[b]` ([`seam_links`] of each brick `b`, in brick
+/// order) and returns, per brick and seam slot, whether its global component is strong.
+pub fn join(seams: &[Seam], links: &[Vec<(u32, u32, u32)>]) -> Vec<Vec<bool>> {
+    let mut offset = Vec::with_capacity(seams.len() + 1);
+    offset.push(0u32);
+    for (b, s) in seams.iter().enumerate() {
         offset.push(offset[b] + s.strong.len() as u32);
     }
     let total = offset[seams.len()] as usize;
     let mut uf = UnionFind::new(total);
-    for (b, s) in seams.iter().enumerate() {
-        for &(index, slot) in &s.points {
-            let v = global_coord(dims, index);
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let q = [v[0] + dx, v[1] + dy, v[2] + dz];
-                        if !grid.volume.contains(q) || s.core.contains(q) {
-                            continue;
-                        }
-                        // Each link between two bricks is joined from the lower brick.
-                        let nb = grid.brick_of(q) as usize;
-                        if nb < b {
-                            continue;
-                        }
-                        let key = global_index(dims, q);
-                        let other = &seams[nb].points;
-                        if let Ok(k) = other.binary_search_by_key(&key, |e| e.0) {
-                            uf.union(offset[b] + slot, offset[nb] + other[k].1);
-                        }
-                    }
-                }
-            }
+    for (b, l) in links.iter().enumerate() {
+        for &(slot, nb, other) in l {
+            uf.union(offset[b] + slot, offset[nb as usize] + other);
         }
     }
     let mut strong = vec![false; total];
@@ -311,7 +341,7 @@ pub fn resolve(grid: &BrickGrid, seams: &[Seam]) -> Result<Vec<Vec<bool>>, Hyste
             }
         }
     }
-    Ok(seams
+    seams
         .iter()
         .enumerate()
         .map(|(b, s)| {
@@ -319,7 +349,7 @@ pub fn resolve(grid: &BrickGrid, seams: &[Seam]) -> Result<Vec<Vec<bool>>, Hyste
                 .map(|slot| strong[uf.find(offset[b] + slot) as usize])
                 .collect()
         })
-        .collect())
+        .collect()
 }
 
 impl LocalComponents {
