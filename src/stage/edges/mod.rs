@@ -40,6 +40,10 @@
 //! differences. `φ = eᵀHe`, for the options that use it, is cached per grid point for the
 //! brick (computed on first use), so its cost follows the number of maxima.
 //!
+//! The hottest kernels (the gradient rows and the candidates of step 2, the suppression of
+//! step 3, the Catmull-Rom norms of step 5) are compiled for AVX2 as well and chosen at run
+//! time ([`crate::simd`]): the same IEEE operations, so the same bits on every machine.
+//!
 //! Everything a core voxel's result depends on is computed from the samples within [`halo`]
 //! of it by the same arithmetic in every brick: results are bit-identical whatever the brick
 //! shape (METHOD.md "Bricks"); with [`Prune`] the set of points a brick returns depends on the
