@@ -138,6 +138,38 @@ pub struct WorkDir {
     /// Checkpoints are kept (a `--work-dir` was given).
     persistent: bool,
     _temp: Option<tempfile::TempDir>,
+    /// The job folder's [`LOCK`], held while this process works on it.
+    _lock: Option<std::fs::File>,
+}
+
+/// The file of a job folder that a process holds an exclusive lock on (`flock`, released
+/// when the process ends, however it ends): a second process on the same folder is refused
+/// before it reads or removes anything.
+pub const LOCK: &str = "lock";
+
+/// Takes the job folder's lock, or says who holds it.
+fn lock(dir: &Path) -> Result<std::fs::File, JobError> {
+    let path = dir.join(LOCK);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| dir_error(dir, format!("cannot open its {LOCK} file: {e}")))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(dir_error(
+            dir,
+            format!(
+                "another ctmesh process is working on this job ({} is locked); wait for it to end or use another folder",
+                path.display()
+            ),
+        )),
+        Err(std::fs::TryLockError::Error(e)) => Err(dir_error(
+            dir,
+            format!("cannot lock {}: {e}", path.display()),
+        )),
+    }
 }
 
 fn dir_error(path: &Path, message: impl Into<String>) -> JobError {
@@ -163,6 +195,7 @@ impl WorkDir {
             root: t.path().to_path_buf(),
             persistent: false,
             _temp: Some(t),
+            _lock: None,
         })
     }
 
@@ -170,7 +203,11 @@ impl WorkDir {
     /// whose manifest equals `manifest`.
     pub fn open(dir: &Path, resume: bool, manifest: &Manifest) -> Result<WorkDir, JobError> {
         let mpath = dir.join(MANIFEST);
+        let held;
         if resume {
+            // Before anything is read or removed: a unit half-written by a live process is
+            // not a leftover.
+            held = if dir.is_dir() { Some(lock(dir)?) } else { None };
             let text = std::fs::read_to_string(&mpath).map_err(|_| JobError::Refused {
                 message: format!(
                     "{} holds no ctmesh job (no {MANIFEST}); start one without --resume",
@@ -207,6 +244,7 @@ impl WorkDir {
                 std::fs::create_dir_all(dir)
                     .map_err(|e| dir_error(dir, format!("cannot create it: {e}")))?;
             }
+            held = Some(lock(dir)?);
             let mut text = serde_json::to_string_pretty(manifest)
                 .map_err(|e| dir_error(dir, e.to_string()))?;
             text.push('\n');
@@ -216,6 +254,7 @@ impl WorkDir {
             root: dir.to_path_buf(),
             persistent: true,
             _temp: None,
+            _lock: held,
         })
     }
 
@@ -336,6 +375,31 @@ mod tests {
         assert!(!half.exists() && !w.scratch().exists());
         let store = w.checkpoints("edges").unwrap().unwrap();
         assert_eq!(store.load::<u64>(3).unwrap().unwrap(), 7);
+    }
+
+    #[test]
+    fn a_job_folder_in_use_is_refused_and_its_half_written_units_are_left_alone() {
+        let t = tempfile::tempdir().unwrap();
+        let dir = t.path().join("job");
+        let m = manifest("1", "ab");
+        let first = WorkDir::open(&dir, false, &m).unwrap();
+        std::fs::create_dir_all(dir.join("edges")).unwrap();
+        let half = dir.join("edges").join(".unit.x1y2.part");
+        std::fs::write(&half, b"being written").unwrap();
+        // A second opening (another process, as far as the lock is concerned) is refused
+        // before it removes anything, with or without --resume.
+        let e = WorkDir::open(&dir, true, &m).err().unwrap().to_string();
+        assert!(
+            e.starts_with("--work-dir ") && e.contains("another ctmesh process"),
+            "{e}"
+        );
+        assert!(half.exists());
+        let e = WorkDir::open(&dir, false, &m).err().unwrap().to_string();
+        assert!(e.contains("holds a job already"), "{e}");
+        // Once the first is done (or dead), the job resumes.
+        drop(first);
+        WorkDir::open(&dir, true, &m).unwrap();
+        assert!(!half.exists());
     }
 
     #[test]
