@@ -327,6 +327,10 @@ pub struct EdgeScratch {
     next: Vec<Candidate>,
     candidates: Vec<Candidate>,
     maxima: Vec<Maximum>,
+    /// Per plane of the gradient extent, the rows the maxima of that plane read; the rows
+    /// of the plane being computed.
+    rows_of: Vec<bool>,
+    need: Vec<bool>,
     /// `φ` per grid point of the brick, NaN until computed.
     phi: Vec<f32>,
     /// The pruning's local hysteresis components, restricted to the points kept.
@@ -1005,7 +1009,23 @@ fn run(
 
     // 4. The sub-voxel work at the remaining maxima, in order: the gradient planes around
     // each computed again as the maxima move up through the brick.
+    // Only the rows the maxima read are computed: `y ± 2` (Catmull-Rom's reach) in planes
+    // `z ± 2`. `rows_of` marks, per plane of the gradient extent, the rows within 2 of a
+    // maximum of that plane; a plane pushed needs the rows of the maxima within 2 planes.
     out.points.reserve(scratch.maxima.len());
+    let gshape = grad_extent.shape().map(|s| s as usize);
+    let (ny, nzg) = (gshape[1], gshape[2]);
+    let rows_of = &mut scratch.rows_of;
+    rows_of.clear();
+    rows_of.resize(ny * nzg, false);
+    for m in &scratch.maxima {
+        let zi = (m.v[2] - grad_extent.min[2]) as usize;
+        let yi = (m.v[1] - grad_extent.min[1]) as usize;
+        rows_of[zi * ny + yi - CUBIC_RADIUS as usize..=zi * ny + yi + CUBIC_RADIUS as usize]
+            .fill(true);
+    }
+    let need = &mut scratch.need;
+    need.resize(ny, false);
     let ring = &mut scratch.ring;
     let mx = &scratch.maxima;
     let mut i = 0;
@@ -1017,7 +1037,14 @@ fn run(
         }
         ring.seek(z - 2);
         while ring.next_plane() < z + 3 {
-            ring.push_plane(&ctx.field, half, None);
+            let p = (ring.next_plane() - grad_extent.min[2]) as usize;
+            need.fill(false);
+            for q in p.saturating_sub(2)..(p + 3).min(nzg) {
+                for (n, &r) in need.iter_mut().zip(&rows_of[q * ny..(q + 1) * ny]) {
+                    *n |= r;
+                }
+            }
+            ring.push_plane_rows(&ctx.field, half, need);
         }
         let planes = ring.planes(z);
         let origin = ring.around(&planes, 0);
