@@ -435,3 +435,40 @@ fn mesh_pieces_spilled_to_disk_weld_into_the_same_bytes() {
     assert!((15..=45).contains(&pieces), "{pieces} of 45 pieces spilled");
     assert!(streamed.get_ref() == &expected, "spilled merge differs");
 }
+
+#[test]
+fn ctrl_c_stops_the_phantom_and_leaves_no_partial_file() {
+    // 60 slabs of 8 planes; the signal goes once two are done.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p.nrrd");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ctmesh"))
+        .args(["phantom", "part", "--size", "384,384,480", "--brick", "8"])
+        .args(["--progress", "json", "--threads", "2", "-o"])
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut log = String::new();
+    let mut sent = false;
+    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
+        let line = line.unwrap();
+        log.push_str(&line);
+        log.push('\n');
+        let v = serde_json::from_str::<serde_json::Value>(&line);
+        if !sent && v.is_ok_and(|v| stage_at("phantom", 2)(&v)) {
+            unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+            sent = true;
+        }
+    }
+    let status = child.wait().unwrap();
+    assert!(sent, "{log}");
+    assert_eq!(status.code(), Some(130), "{log}");
+    let last = log.lines().last().unwrap_or_default();
+    assert_eq!(
+        last, "ctmesh: error: interrupted; nothing was written",
+        "{log}"
+    );
+    // Neither the volume, nor its truth, nor the temporary file being written.
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert!(left.is_empty(), "{left:?}");
+}

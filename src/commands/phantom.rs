@@ -95,10 +95,14 @@ pub fn generate(
         .map(|i| (i * h, ((i + 1) * h).min(nz)))
         .collect();
     let count = slabs.len() as u64;
-    driver.run_ordered(
+    // Saved nowhere, but stopped at the next slab by Ctrl-C (the temporary output is then
+    // removed as `writer` drops).
+    driver.run_ordered_saved(
         "phantom",
         "slabs",
         slabs.into_iter(),
+        |_| 0,
+        None,
         Ok::<_, PhantomError>,
         |(z0, z1), scratch: &mut SlabScratch| Ok(renderer.render_slab(z0, z1, scratch)),
         |_, values: Vec<f32>| writer.write_f32(&values).map_err(io(out)),
@@ -167,8 +171,16 @@ pub fn run(args: &PhantomArgs) -> Result<()> {
     } else {
         default_slab_height(&scene)
     };
+    crate::pipeline::install_interrupt_handler()?;
     let start = Instant::now();
-    let g = generate(&scene, out, &driver, height)?;
+    let g = match generate(&scene, out, &driver, height) {
+        Err(PhantomError::Interrupted) => {
+            return Err(anyhow::Error::new(super::extract::Interrupted(
+                PhantomError::Interrupted.to_string(),
+            )));
+        }
+        r => r?,
+    };
     if !args.run.quiet {
         let [x, y, z] = scene.size;
         println!(

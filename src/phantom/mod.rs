@@ -79,6 +79,22 @@ pub enum PhantomError {
         #[source]
         source: serde_json::Error,
     },
+    /// Ctrl-C or SIGTERM while rendering: nothing was written.
+    #[error("interrupted; nothing was written")]
+    Interrupted,
+}
+
+impl From<crate::pipeline::Halt> for PhantomError {
+    fn from(h: crate::pipeline::Halt) -> Self {
+        match h {
+            crate::pipeline::Halt::Interrupted => PhantomError::Interrupted,
+            // The phantom saves no units: a checkpoint error cannot arise.
+            crate::pipeline::Halt::Checkpoint(e) => PhantomError::Flag {
+                flag: "--output".into(),
+                message: e.to_string(),
+            },
+        }
+    }
 }
 
 impl From<ConfigError> for PhantomError {
