@@ -78,26 +78,34 @@ impl Job<'_> {
         when: impl Fn(&serde_json::Value) -> bool,
     ) -> (Option<i32>, String, bool) {
         std::fs::create_dir_all(out).unwrap();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_ctmesh"))
-            .args(self.args(out, Some(work), resume))
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut log = String::new();
-        let mut sent = false;
-        for line in BufReader::new(child.stderr.take().unwrap()).lines() {
-            let line = line.unwrap();
-            log.push_str(&line);
-            log.push('\n');
-            if !sent && serde_json::from_str::<serde_json::Value>(&line).is_ok_and(|v| when(&v)) {
-                // SAFETY-free: libc::kill on our own child's pid.
-                unsafe { libc::kill(child.id() as i32, signal) };
-                sent = true;
-            }
-        }
-        let status = child.wait().unwrap();
-        (status.code(), log, sent)
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_ctmesh"));
+        cmd.args(self.args(out, Some(work), resume));
+        signal_when(cmd, signal, when)
     }
+}
+
+/// Runs `cmd`, sends `signal` once a JSON progress line on its stderr satisfies `when`:
+/// (exit code, stderr, whether the signal was sent).
+fn signal_when(
+    mut cmd: Command,
+    signal: i32,
+    when: impl Fn(&serde_json::Value) -> bool,
+) -> (Option<i32>, String, bool) {
+    let mut child = cmd.stderr(Stdio::piped()).spawn().unwrap();
+    let mut log = String::new();
+    let mut sent = false;
+    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
+        let line = line.unwrap();
+        log.push_str(&line);
+        log.push('\n');
+        if !sent && serde_json::from_str::<serde_json::Value>(&line).is_ok_and(|v| when(&v)) {
+            // libc::kill on our own child's pid.
+            unsafe { libc::kill(child.id() as i32, signal) };
+            sent = true;
+        }
+    }
+    let status = child.wait().unwrap();
+    (status.code(), log, sent)
 }
 
 fn stage_at(stage: &'static str, min_done: u64) -> impl Fn(&serde_json::Value) -> bool {
@@ -441,28 +449,13 @@ fn ctrl_c_stops_the_phantom_and_leaves_no_partial_file() {
     // 60 slabs of 8 planes; the signal goes once two are done.
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("p.nrrd");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ctmesh"))
-        .args(["phantom", "part", "--size", "384,384,480", "--brick", "8"])
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_ctmesh"));
+    cmd.args(["phantom", "part", "--size", "384,384,480", "--brick", "8"])
         .args(["--progress", "json", "--threads", "2", "-o"])
-        .arg(&out)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut log = String::new();
-    let mut sent = false;
-    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
-        let line = line.unwrap();
-        log.push_str(&line);
-        log.push('\n');
-        let v = serde_json::from_str::<serde_json::Value>(&line);
-        if !sent && v.is_ok_and(|v| stage_at("phantom", 2)(&v)) {
-            unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-            sent = true;
-        }
-    }
-    let status = child.wait().unwrap();
+        .arg(&out);
+    let (code, log, sent) = signal_when(cmd, libc::SIGINT, stage_at("phantom", 2));
     assert!(sent, "{log}");
-    assert_eq!(status.code(), Some(130), "{log}");
+    assert_eq!(code, Some(130), "{log}");
     let last = log.lines().last().unwrap_or_default();
     assert_eq!(
         last, "ctmesh: error: interrupted; nothing was written",

@@ -161,7 +161,17 @@ impl GradientRing {
     /// `half` the central-difference coefficients `1/(2 s_i)`; with `scan`, in a plane of its
     /// core, lists the candidates (and counts the histogram). The only per-voxel work of
     /// Step 1.
-    pub fn push_plane(&mut self, field: &Field, half: [f32; 3], mut scan: Option<Scan>) {
+    pub fn push_plane(&mut self, field: &Field, half: [f32; 3], scan: Option<Scan>) {
+        self.push(field, half, scan, None);
+    }
+
+    fn push(
+        &mut self,
+        field: &Field,
+        half: [f32; 3],
+        mut scan: Option<Scan>,
+        rows: Option<&[bool]>,
+    ) {
         let region = self.region();
         let z = self.hi;
         debug_assert!(z < region.max[2]);
@@ -184,6 +194,9 @@ impl GradientRing {
         self.m2.resize(nx, 0.0);
         let m2_row = &mut self.m2;
         for (row, y) in (region.min[1]..region.max[1]).enumerate() {
+            if rows.is_some_and(|r| !r[row]) {
+                continue;
+            }
             let i0 = field.offset([region.min[0], y, z]);
             let xm = &f[i0 - 1..i0 - 1 + nx];
             let xp = &f[i0 + 1..i0 + 1 + nx];
@@ -228,40 +241,7 @@ impl GradientRing {
     /// region's first) with `rows[r]`: the others keep stale values, which the caller must
     /// not read.
     pub fn push_plane_rows(&mut self, field: &Field, half: [f32; 3], rows: &[bool]) {
-        let region = self.region();
-        let z = self.hi;
-        debug_assert!(z < region.max[2]);
-        debug_assert!(field.extent.contains_extent(&region.pad_by([1, 1, 1])));
-        let nx = self.nx;
-        let (sy, sz) = (field.sy, field.sz);
-        let f = field.values;
-        let base = self.slot(z);
-        for ((row, y), _) in (region.min[1]..region.max[1])
-            .enumerate()
-            .zip(rows)
-            .filter(|(_, need)| **need)
-        {
-            let i0 = field.offset([region.min[0], y, z]);
-            let o0 = base + row * nx;
-            gradient_row(
-                [
-                    &f[i0 - 1..i0 - 1 + nx],
-                    &f[i0 + 1..i0 + 1 + nx],
-                    &f[i0 - sy..i0 - sy + nx],
-                    &f[i0 + sy..i0 + sy + nx],
-                    &f[i0 - sz..i0 - sz + nx],
-                    &f[i0 + sz..i0 + sz + nx],
-                ],
-                half,
-                [
-                    &mut self.gx[o0..o0 + nx],
-                    &mut self.gy[o0..o0 + nx],
-                    &mut self.gz[o0..o0 + nx],
-                ],
-            );
-        }
-        self.hi = z + 1;
-        self.lo = self.lo.max(self.hi - RING as i64);
+        self.push(field, half, None, Some(rows));
     }
 
     /// The slots of planes `z − 2 ..= z + 2` (clamped to the region), for [`Self::around`].
