@@ -422,30 +422,41 @@ fn offset_by(o: usize, d: [isize; 3], sy: usize, sz: usize) -> usize {
     (o as isize + d[0] + d[1] * sy as isize + d[2] * sz as isize) as usize
 }
 
-/// [`Ctx::line`]'s `|g|` and `t·dir` at four voxels of one plane (`q`, offsets in the plane
-/// whose origin `g` is around), lane by lane with the same arithmetic.
+/// The gradient line through a voxel of gradient `g` (`d` the smallest spacing, `s` the
+/// inverse spacings): `|g|`, e, t, dir (voxels per unit s), t·dir. Written out rather than
+/// through array closures, which are not always inlined here, the hottest arithmetic of
+/// Step 1.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn gradient_line(g: [f64; 3], d: f64, s: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
+    let m = norm(g);
+    let inv = 1.0 / m;
+    let e = [g[0] * inv, g[1] * inv, g[2] * inv];
+    let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
+    let t = d / emax;
+    let dir = [e[0] * s[0], e[1] * s[1], e[2] * s[2]];
+    (m, e, t, dir, [dir[0] * t, dir[1] * t, dir[2] * t])
+}
+
+/// [`gradient_line`]'s `|g|` and `t·dir` at four voxels of one plane (`q`, offsets in the
+/// plane whose origin `g` is around), lane by lane.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)]
 fn lines4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> ([f64; 4], [[f64; 4]; 3]) {
-    let mut gv = [[0.0f64; 4]; 3];
+    // The loads first, then the arithmetic: that is what the compiler runs side by side.
+    let mut gv = [[0.0f64; 3]; 4];
     for l in 0..4 {
         let o = g.offset_from(q[l], [0, 0, 0]);
-        gv[0][l] = g.gx[o] as f64;
-        gv[1][l] = g.gy[o] as f64;
-        gv[2][l] = g.gz[o] as f64;
+        gv[l] = [g.gx[o] as f64, g.gy[o] as f64, g.gz[o] as f64];
     }
     let mut m = [0.0f64; 4];
     let mut delta = [[0.0f64; 4]; 3];
     for l in 0..4 {
-        let ml = norm([gv[0][l], gv[1][l], gv[2][l]]);
-        let inv = 1.0 / ml;
-        let e = [gv[0][l] * inv, gv[1][l] * inv, gv[2][l] * inv];
-        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
-        let t = d / emax;
-        for i in 0..3 {
-            delta[i][l] = e[i] * s[i] * t;
-        }
+        let (ml, _, _, _, dl) = gradient_line(gv[l], d, s);
         m[l] = ml;
+        for i in 0..3 {
+            delta[i][l] = dl[i];
+        }
     }
     (m, delta)
 }
@@ -575,16 +586,7 @@ impl Ctx<'_> {
     #[inline]
     #[allow(clippy::type_complexity)]
     fn line(&self, g: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
-        // Written out rather than through array closures, which are not always inlined
-        // here, the hottest arithmetic of Step 1.
-        let m = norm(g);
-        let inv = 1.0 / m;
-        let e = [g[0] * inv, g[1] * inv, g[2] * inv];
-        let emax = e[0].abs().max(e[1].abs()).max(e[2].abs());
-        let t = self.d / emax;
-        let s = self.inv_spacing;
-        let dir = [e[0] * s[0], e[1] * s[1], e[2] * s[2]];
-        (m, e, t, dir, [dir[0] * t, dir[1] * t, dir[2] * t])
+        gradient_line(g, self.d, self.inv_spacing)
     }
 
     /// The non-maximum suppression at a voxel: `(|g(v)|, |g(u−)|, |g(u+)|)` if it is an
@@ -1009,20 +1011,21 @@ fn run(
 
     // 4. The sub-voxel work at the remaining maxima, in order: the gradient planes around
     // each computed again as the maxima move up through the brick.
-    // Only the rows the maxima read are computed: `y ± 2` (Catmull-Rom's reach) in planes
-    // `z ± 2`. `rows_of` marks, per plane of the gradient extent, the rows within 2 of a
+    // Only the rows the maxima read are computed: `y ± 2` (Catmull-Rom's reach and the blur
+    // profile's) in planes `z ± 2`. `rows_of` marks, per plane of the gradient extent, the rows within 2 of a
     // maximum of that plane; a plane pushed needs the rows of the maxima within 2 planes.
     out.points.reserve(scratch.maxima.len());
     let gshape = grad_extent.shape().map(|s| s as usize);
     let (ny, nzg) = (gshape[1], gshape[2]);
+    // The reach the gradient extent was grown by: Catmull-Rom's nodes, the blur profile.
+    let reach = CUBIC_RADIUS.max(PROFILE_RADIUS) as usize;
     let rows_of = &mut scratch.rows_of;
     rows_of.clear();
     rows_of.resize(ny * nzg, false);
     for m in &scratch.maxima {
         let zi = (m.v[2] - grad_extent.min[2]) as usize;
         let yi = (m.v[1] - grad_extent.min[1]) as usize;
-        rows_of[zi * ny + yi - CUBIC_RADIUS as usize..=zi * ny + yi + CUBIC_RADIUS as usize]
-            .fill(true);
+        rows_of[zi * ny + yi - reach..=zi * ny + yi + reach].fill(true);
     }
     let need = &mut scratch.need;
     need.resize(ny, false);
