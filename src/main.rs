@@ -54,7 +54,7 @@ fn main() -> ExitCode {
             // One line: the error and its causes, joined.
             let msg = format!("{e:#}").replace('\n', " ");
             eprintln!("ctmesh: error: {msg}");
-            if e.downcast_ref::<commands::extract::Interrupted>().is_some() {
+            if e.downcast_ref::<commands::Interrupted>().is_some() {
                 ExitCode::from(130)
             } else {
                 ExitCode::FAILURE

@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 
+use super::Interrupted;
 use crate::cli::{ExtractArgs, Method};
 use crate::config::{ExtractConfig, MeshFormat};
 use crate::mesh::obj::write_obj;
@@ -52,11 +53,6 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
         r => r,
     }
 }
-
-/// A job stopped by Ctrl-C; the binary exits with 130 for it.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct Interrupted(pub String);
 
 fn run_job(
     cfg: &ExtractConfig,

@@ -8,3 +8,9 @@ pub mod info;
 pub mod phantom;
 pub mod render;
 pub mod slice;
+
+/// A command stopped by Ctrl-C or SIGTERM (its message says what was kept); the binary
+/// exits with 130 for it.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Interrupted(pub String);

@@ -95,14 +95,12 @@ pub fn generate(
         .map(|i| (i * h, ((i + 1) * h).min(nz)))
         .collect();
     let count = slabs.len() as u64;
-    // Saved nowhere, but stopped at the next slab by Ctrl-C (the temporary output is then
-    // removed as `writer` drops).
-    driver.run_ordered_saved(
+    // Stopped at the next slab by Ctrl-C: the temporary output is removed as `writer` drops.
+    driver.run_ordered_stoppable(
         "phantom",
         "slabs",
         slabs.into_iter(),
-        |_| 0,
-        None,
+        || PhantomError::Interrupted,
         Ok::<_, PhantomError>,
         |(z0, z1), scratch: &mut SlabScratch| Ok(renderer.render_slab(z0, z1, scratch)),
         |_, values: Vec<f32>| writer.write_f32(&values).map_err(io(out)),
@@ -175,7 +173,7 @@ pub fn run(args: &PhantomArgs) -> Result<()> {
     let start = Instant::now();
     let g = match generate(&scene, out, &driver, height) {
         Err(PhantomError::Interrupted) => {
-            return Err(anyhow::Error::new(super::extract::Interrupted(
+            return Err(anyhow::Error::new(super::Interrupted(
                 PhantomError::Interrupted.to_string(),
             )));
         }

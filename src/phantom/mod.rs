@@ -84,19 +84,6 @@ pub enum PhantomError {
     Interrupted,
 }
 
-impl From<crate::pipeline::Halt> for PhantomError {
-    fn from(h: crate::pipeline::Halt) -> Self {
-        match h {
-            crate::pipeline::Halt::Interrupted => PhantomError::Interrupted,
-            // The phantom saves no units: a checkpoint error cannot arise.
-            crate::pipeline::Halt::Checkpoint(e) => PhantomError::Flag {
-                flag: "--output".into(),
-                message: e.to_string(),
-            },
-        }
-    }
-}
-
 impl From<ConfigError> for PhantomError {
     fn from(e: ConfigError) -> Self {
         PhantomError::Flag {

@@ -330,6 +330,43 @@ impl Driver {
         )
     }
 
+    /// [`Driver::run_ordered`] that stops at the next item after Ctrl-C or SIGTERM (once
+    /// [`install_interrupt_handler`] is installed) with the error `stopped()`: for a phase
+    /// that saves nothing but must not be killed half-way, its temporary outputs being
+    /// removed as they drop.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_ordered_stoppable<I, L, T, W, E>(
+        &self,
+        stage: &str,
+        unit: &str,
+        items: impl ExactSizeIterator<Item = I> + Send,
+        stopped: impl Fn() -> E + Sync,
+        load: impl FnMut(I) -> Result<L, E> + Send,
+        work: impl Fn(L, &mut W) -> Result<T, E> + Sync,
+        sink: impl FnMut(u64, T) -> Result<(), E>,
+    ) -> Result<(), E>
+    where
+        L: Send,
+        T: Send,
+        W: Default,
+        E: Send,
+    {
+        // Without a store the only halt is the interrupt.
+        let halt = |_: Halt| stopped();
+        self.run_inner(
+            stage,
+            unit,
+            items,
+            |_: &I| 0,
+            load,
+            work,
+            sink,
+            None,
+            Some(&halt),
+            self.in_flight,
+        )
+    }
+
     /// [`Driver::run_ordered`] for a phase of a resumable job (see
     /// [`Driver::map_bricks_saved`]); `unit_of` numbers the items' units.
     #[allow(clippy::too_many_arguments)]
