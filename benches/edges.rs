@@ -21,6 +21,7 @@ use ctmesh::stage::edges::{
     BLUR_EVERY, BlurSample, EdgeParams, EdgeScratch, EdgeStats, GradientHistogram, Prune, Subvoxel,
     Thresholds, detect, estimate_blur, estimation_floors, halo, noise_low, survey, thresholds,
 };
+use ctmesh::volume::Samples;
 use rayon::prelude::*;
 
 const DIMS: [u64; 3] = [256, 256, 120];
@@ -146,7 +147,7 @@ fn survey_pass(
     let mut hist = GradientHistogram::default();
     let mut st = EdgeStats::default();
     for (s, k, v) in data {
-        let sv = survey(v, s, k, params, scratch).expect("survey");
+        let sv = survey(Samples::F32(v), s, k, params, scratch).expect("survey");
         blur.extend(sv.blur);
         hist.merge(&sv.histogram);
         st.candidates += sv.stats.candidates;
@@ -164,7 +165,7 @@ fn main_pass(
     let mut n = 0;
     let mut st = EdgeStats::default();
     for (s, k, v) in data {
-        let e = detect(v, s, k, params, floor, scratch).expect("detect");
+        let e = detect(Samples::F32(v), s, k, params, floor, scratch).expect("detect");
         n += e.points.len();
         st.candidates += e.stats.candidates;
         st.maxima += e.stats.maxima;
@@ -280,7 +281,7 @@ fn bench(c: &mut Criterion) {
                     let blur: usize = data64
                         .par_iter()
                         .map_init(EdgeScratch::default, |scratch, (s, k, v)| {
-                            survey(v, s, k, &estimation, scratch)
+                            survey(Samples::F32(v), s, k, &estimation, scratch)
                                 .expect("survey")
                                 .blur
                                 .len()
@@ -289,7 +290,7 @@ fn bench(c: &mut Criterion) {
                     let points: usize = data64
                         .par_iter()
                         .map_init(EdgeScratch::default, |scratch, (s, k, v)| {
-                            detect(v, s, k, &main, low as f32, scratch)
+                            detect(Samples::F32(v), s, k, &main, low as f32, scratch)
                                 .expect("detect")
                                 .points
                                 .len()

@@ -32,7 +32,7 @@ use ctmesh::cli::{Cli, Command};
 use ctmesh::config::{ExtractConfig, parse_triple};
 use ctmesh::grid::BrickGrid;
 use ctmesh::pipeline::extract::{self, EdgeReport, ExtractError};
-use ctmesh::pipeline::{BrickData, Driver, Memory, Progress};
+use ctmesh::pipeline::{BrickData, Driver, Memory, Progress, SampleForm};
 use ctmesh::stage::edges::{self, EdgeParams, EdgePoint};
 use ctmesh::volume::{self, OpenOptions, Volume};
 
@@ -217,6 +217,7 @@ fn read_only(volume: &dyn Volume, grid: &BrickGrid, driver: &Driver) -> Result<f
     let mut sum = 0.0f64;
     driver.map_bricks(
         "read",
+        SampleForm::F32,
         volume,
         grid,
         |b: &BrickData, _: &mut ()| Ok::<_, ExtractError>(b.values[b.values.len() / 2] as f64),
@@ -236,6 +237,7 @@ fn gradient_magnitude(volume: &dyn Volume, grid: &BrickGrid, driver: &Driver) ->
     let mut sum = 0.0f64;
     driver.map_bricks(
         "gradient",
+        SampleForm::F32,
         volume,
         grid,
         |b: &BrickData, _: &mut ()| {

@@ -4,7 +4,7 @@
 //! criteria.
 
 use ctmesh::grid::{BrickGrid, Extent, global_coord};
-use ctmesh::pipeline::{BrickData, Driver, Progress};
+use ctmesh::pipeline::{BrickData, Driver, Progress, SampleForm};
 use ctmesh::stage::edges::sigma::{BOX_VARIANCE, MAX_SIGMA_VOXELS};
 use ctmesh::stage::edges::{
     BrickEdges, EdgeError, EdgeParams, EdgePoint, EdgeScratch, EdgeStats, GradientHistogram,
@@ -12,7 +12,7 @@ use ctmesh::stage::edges::{
     estimation_floors, halo, noise_low, survey, thresholds,
 };
 use ctmesh::stage::hysteresis::{keep, local_components, resolve};
-use ctmesh::volume::{DType, Volume, VolumeInfo};
+use ctmesh::volume::{DType, Samples, Volume, VolumeInfo};
 
 // ---------------------------------------------------------------------------------------
 // Truth: erf by its Maclaurin series (|x| < 2.5) and its continued fraction (beyond).
@@ -217,7 +217,15 @@ fn detect_all(
     for b in grid.bricks() {
         let mut s = vec![0.0; b.sample.len() as usize];
         vol.read_box(&b.sample, &mut s);
-        let e = detect(&s, &b.sample, &b.core, params, floor, &mut scratch).unwrap();
+        let e = detect(
+            Samples::F32(&s),
+            &b.sample,
+            &b.core,
+            params,
+            floor,
+            &mut scratch,
+        )
+        .unwrap();
         assert!(
             e.points.windows(2).all(|w| w[0].index < w[1].index),
             "brick {} unsorted",
@@ -272,7 +280,7 @@ fn step1_with(
     let mut samples = Vec::new();
     let mut hist = GradientHistogram::default();
     for (s, k, v) in &data {
-        let sv = survey(v, s, k, &est, &mut scratch).unwrap();
+        let sv = survey(Samples::F32(v), s, k, &est, &mut scratch).unwrap();
         samples.extend(sv.blur);
         hist.merge(&sv.histogram);
     }
@@ -299,7 +307,8 @@ fn step1_with(
         // The pruning's own components, checked against a fresh labelling of its points.
         let mut out = (Vec::new(), Vec::new(), Vec::new());
         for (s, k, v) in &data {
-            let (b, l, seam) = detect_labelled(v, s, k, &main, lo as f32, &mut scratch).unwrap();
+            let (b, l, seam) =
+                detect_labelled(Samples::F32(v), s, k, &main, lo as f32, &mut scratch).unwrap();
             let (l2, seam2) = local_components(&b, lo, hi);
             assert_eq!(seam, seam2, "core {k:?}: seam");
             assert_eq!(l, l2, "core {k:?}: local components");
@@ -315,7 +324,7 @@ fn step1_with(
     } else {
         let bricks: Vec<BrickEdges> = data
             .iter()
-            .map(|(s, k, v)| detect(v, s, k, &main, lo as f32, &mut scratch).unwrap())
+            .map(|(s, k, v)| detect(Samples::F32(v), s, k, &main, lo as f32, &mut scratch).unwrap())
             .collect();
         let (locals, seams): (Vec<_>, Vec<_>) =
             bricks.iter().map(|b| local_components(b, lo, hi)).unzip();
@@ -633,10 +642,18 @@ fn edge_points_are_bit_identical_for_every_brick_shape_and_thread_count() {
             driver
                 .map_bricks(
                     "edges",
+                    SampleForm::F32,
                     &vol,
                     &grid,
                     |d: &BrickData, s: &mut EdgeScratch| {
-                        detect(&d.values, &d.brick.sample, &d.brick.core, &params, floor, s)
+                        detect(
+                            Samples::F32(&d.values),
+                            &d.brick.sample,
+                            &d.brick.core,
+                            &params,
+                            floor,
+                            s,
+                        )
                     },
                     |_, e: BrickEdges| {
                         got.extend(e.points.iter().map(bits));
@@ -749,7 +766,7 @@ fn survey_samples_are_detects_for_every_brick_shape_and_its_histogram_sees_the_n
         let mut got = Vec::new();
         let mut hist = GradientHistogram::default();
         for (s, k, v) in brick_samples(&vol, &grid) {
-            let sv = survey(&v, &s, &k, &params, &mut scratch).unwrap();
+            let sv = survey(Samples::F32(&v), &s, &k, &params, &mut scratch).unwrap();
             got.extend(sv.blur.iter().map(sample_bits));
             hist.merge(&sv.histogram);
         }
@@ -777,7 +794,7 @@ fn survey_samples_are_detects_for_every_brick_shape_and_its_histogram_sees_the_n
     };
     for (s, k, v) in brick_samples(&flat, &grid) {
         hist.merge(
-            &survey(&v, &s, &k, &flat_params, &mut scratch)
+            &survey(Samples::F32(&v), &s, &k, &flat_params, &mut scratch)
                 .unwrap()
                 .histogram,
         );
@@ -803,6 +820,72 @@ fn read(vol: &Vol, core: &Extent, pad: u64) -> (Extent, Vec<f32>) {
 }
 
 #[test]
+fn sixteen_bit_samples_give_the_bits_of_the_same_values_as_f32() {
+    // `ctmesh extract` hands Step 1 a u16 volume's own samples (half the bytes), converted
+    // as they are read; the points, stats and survey must be those of the f32 path.
+    let vol = scene();
+    let dims = vol.dims();
+    let core = Extent::new([8, 6, 5], [21, 19, 17]);
+    for (name, params) in option_sets(dims) {
+        let h = halo(&params)[0];
+        let (ext, s) = read(&vol, &core, h);
+        let raw: Vec<u16> = s
+            .iter()
+            .map(|v| v.round().clamp(0.0, 65535.0) as u16)
+            .collect();
+        let as_f32: Vec<f32> = raw.iter().map(|&v| v as f32).collect();
+        assert!(raw.iter().any(|&v| v as f32 != s[0]), "{name}: a flat box");
+        let mut scratch = EdgeScratch::default();
+        let f = detect(
+            Samples::F32(&as_f32),
+            &ext,
+            &core,
+            &params,
+            5.0,
+            &mut scratch,
+        )
+        .unwrap();
+        let u = detect(Samples::U16(&raw), &ext, &core, &params, 5.0, &mut scratch).unwrap();
+        assert!(f.points.len() > 100, "{name}: too few points to test");
+        assert!(
+            u.points.iter().map(bits).eq(f.points.iter().map(bits)),
+            "{name}: u16 samples give other points than their f32 values"
+        );
+        assert_eq!(u.stats, f.stats, "{name}");
+        let sf = survey(Samples::F32(&as_f32), &ext, &core, &params, &mut scratch).unwrap();
+        let su = survey(Samples::U16(&raw), &ext, &core, &params, &mut scratch).unwrap();
+        assert!(!sf.blur.is_empty(), "{name}: no blur samples to compare");
+        assert_eq!(su, sf, "{name}: the survey differs");
+        // The baseline kernels (no AVX2) read u16 to the same bits.
+        ctmesh::simd::force_portable(true);
+        let b = detect(Samples::U16(&raw), &ext, &core, &params, 5.0, &mut scratch).unwrap();
+        ctmesh::simd::force_portable(false);
+        assert!(
+            b.points.iter().map(bits).eq(f.points.iter().map(bits)),
+            "{name}: the baseline u16 kernels differ"
+        );
+        // And the two are not trivially equal: other values give other points.
+        let shifted: Vec<u16> = raw
+            .iter()
+            .map(|&v| v.saturating_add((v % 3) * 40))
+            .collect();
+        let o = detect(
+            Samples::U16(&shifted),
+            &ext,
+            &core,
+            &params,
+            5.0,
+            &mut scratch,
+        )
+        .unwrap();
+        assert!(
+            !o.points.iter().map(bits).eq(f.points.iter().map(bits)),
+            "{name}"
+        );
+    }
+}
+
+#[test]
 fn nothing_beyond_the_halo_matters_and_the_outermost_halo_layer_does() {
     let vol = scene();
     let dims = vol.dims();
@@ -811,7 +894,7 @@ fn nothing_beyond_the_halo_matters_and_the_outermost_halo_layer_does() {
         let h = halo(&params)[0];
         let mut scratch = EdgeScratch::default();
         let (ext, s) = read(&vol, &core, h);
-        let clean = detect(&s, &ext, &core, &params, 5.0, &mut scratch).unwrap();
+        let clean = detect(Samples::F32(&s), &ext, &core, &params, 5.0, &mut scratch).unwrap();
         assert!(clean.points.len() > 100);
         // Garbage beyond the halo changes nothing.
         let (wide, mut sw) = read(&vol, &core, h + 2);
@@ -821,7 +904,7 @@ fn nothing_beyond_the_halo_matters_and_the_outermost_halo_layer_does() {
                 sw[n] = if n % 2 == 0 { f32::NAN } else { 1e9 };
             }
         }
-        let garbage = detect(&sw, &wide, &core, &params, 5.0, &mut scratch).unwrap();
+        let garbage = detect(Samples::F32(&sw), &wide, &core, &params, 5.0, &mut scratch).unwrap();
         assert!(
             garbage
                 .points
@@ -838,7 +921,7 @@ fn nothing_beyond_the_halo_matters_and_the_outermost_halo_layer_does() {
                 sp[n] += 500.0 * (1.0 + (n % 7) as f32);
             }
         }
-        let perturbed = detect(&sp, &ext, &core, &params, 5.0, &mut scratch).unwrap();
+        let perturbed = detect(Samples::F32(&sp), &ext, &core, &params, 5.0, &mut scratch).unwrap();
         assert!(
             !perturbed
                 .points
@@ -850,7 +933,7 @@ fn nothing_beyond_the_halo_matters_and_the_outermost_halo_layer_does() {
         // One voxel less of halo is refused, not silently clamped.
         let (small, ss) = read(&vol, &core, h - 1);
         assert!(matches!(
-            detect(&ss, &small, &core, &params, 5.0, &mut scratch),
+            detect(Samples::F32(&ss), &small, &core, &params, 5.0, &mut scratch),
             Err(EdgeError::Halo(_))
         ));
     }
@@ -896,19 +979,19 @@ fn bad_parameters_and_buffers_are_errors_not_panics() {
     let mut scratch = EdgeScratch::default();
     let p = EdgeParams::new(dims, [1.0; 3]);
     assert!(matches!(
-        detect(&s[1..], &ext, &core, &p, 0.0, &mut scratch),
+        detect(Samples::F32(&s[1..]), &ext, &core, &p, 0.0, &mut scratch),
         Err(EdgeError::Samples { .. })
     ));
     let outside = Extent::new([8, 2, 2], [12, 6, 6]);
     assert!(matches!(
-        detect(&s, &ext, &outside, &p, 0.0, &mut scratch),
+        detect(Samples::F32(&s), &ext, &outside, &p, 0.0, &mut scratch),
         Err(EdgeError::Core { .. })
     ));
     let bad = EdgeParams {
         smooth: Some(-1.0),
         ..p.clone()
     };
-    let err = detect(&s, &ext, &core, &bad, 0.0, &mut scratch).unwrap_err();
+    let err = detect(Samples::F32(&s), &ext, &core, &bad, 0.0, &mut scratch).unwrap_err();
     assert!(err.to_string().starts_with("--smooth"), "{err}");
     let wide = EdgeParams {
         smooth: Some(100.0),
@@ -926,7 +1009,7 @@ fn bad_parameters_and_buffers_are_errors_not_panics() {
     // A flat volume has no edge and no error.
     assert!(
         detect(
-            &s,
+            Samples::F32(&s),
             &ext,
             &core,
             &EdgeParams::new(dims, [1.0; 3]),

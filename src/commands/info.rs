@@ -3,6 +3,7 @@
 //! `--histogram H.png` it also draws the histogram with the material ranges — those given
 //! with `-m`/`--materials`, else the suggested ones ([`crate::picture::histogram`]).
 
+use crate::pipeline::SampleForm;
 use std::io::Write;
 
 use anyhow::{Context, Result};
@@ -33,6 +34,7 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report 
     let mut range = Range::default();
     let _ = driver.map_bricks(
         "range",
+        SampleForm::F32,
         volume,
         &grid,
         |d: &BrickData, _: &mut ()| Ok::<_, ()>(Range::of(&d.values)),
@@ -45,6 +47,7 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report 
     let empty = histogram.empty_like();
     let _ = driver.map_bricks(
         "histogram",
+        SampleForm::F32,
         volume,
         &grid,
         |d: &BrickData, _: &mut ()| {

@@ -19,6 +19,7 @@ use crate::config::ExtractConfig;
 use crate::grid::{Brick, BrickGrid, Extent, global_coord, global_index};
 use crate::materials::min_contrast;
 use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Pass, Quad, Totals, merge_slabs};
+use crate::pipeline::SampleForm;
 use crate::pipeline::job::{JobError, WorkDir};
 use crate::pipeline::spill::Spill;
 use crate::pipeline::{BrickData, Driver, Halt, UnitStore};
@@ -277,12 +278,19 @@ pub fn step1(
         }
         driver.map_some_bricks_saved(
             stage,
+            SampleForm::Native,
             volume,
             &bricks,
             units(work, stage)?.as_ref(),
             |b: &BrickData, scratch: &mut EdgeScratch| {
-                edges::survey(&b.values, &b.brick.sample, &b.brick.core, &params, scratch)
-                    .map_err(ExtractError::from)
+                edges::survey(
+                    b.samples(),
+                    &b.brick.sample,
+                    &b.brick.core,
+                    &params,
+                    scratch,
+                )
+                .map_err(ExtractError::from)
             },
             |_, s| {
                 samples.extend(s.blur);
@@ -343,12 +351,13 @@ pub fn step1(
     let mut spill: Option<UnitStore> = None;
     driver.map_bricks_saved(
         "edges",
+        SampleForm::Native,
         volume,
         &grid,
         edge_units.as_ref(),
         |b: &BrickData, scratch: &mut EdgeScratch| {
             let (edges, local, seam) = edges::detect_labelled(
-                &b.values,
+                b.samples(),
                 &b.brick.sample,
                 &b.brick.core,
                 &params,
@@ -569,6 +578,7 @@ pub fn edges_and_labels_in(
     let mut votes: Vec<f64> = Vec::new();
     driver.map_bricks_saved(
         "offsets",
+        SampleForm::F32,
         volume,
         &ogrid,
         units(work, "offsets")?.as_ref(),
@@ -914,6 +924,7 @@ pub fn mesh_edges_in(
     let mut regions: Vec<RegionBrick> = Vec::with_capacity(grid.len() as usize);
     driver.map_bricks_saved(
         "regions",
+        SampleForm::F32,
         volume,
         &grid,
         units(work, "regions")?.as_ref(),
@@ -1153,6 +1164,7 @@ pub fn mesh_iso_in(
     let mut sink = MeshSink::new(labels_out, &grid, piece_budget(cfg), work);
     driver.map_bricks_saved(
         "contour",
+        SampleForm::F32,
         volume,
         &grid,
         units(work, "contour")?.as_ref(),

@@ -72,11 +72,36 @@ pub fn interrupted() -> bool {
     STOP.load(Ordering::SeqCst)
 }
 
-/// A brick's samples: `values` is laid out over `brick.sample`, x fastest, with voxels
-/// outside the volume replicating the edge voxel.
+pub use crate::volume::Samples;
+
+/// A brick's samples: laid out over `brick.sample`, x fastest, with voxels outside the
+/// volume replicating the edge voxel; as f32 in `values` or, where the stage asked for
+/// [`SampleForm::Native`] and the volume stores 16-bit unsigned samples, as those in
+/// `native` (`values` then empty).
 pub struct BrickData {
     pub brick: Brick,
     pub values: Vec<f32>,
+    pub native: Vec<u16>,
+}
+
+/// The samples a brick stage takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SampleForm {
+    /// f32, whatever the volume stores.
+    F32,
+    /// The volume's own samples where they are 16-bit unsigned (half the bytes to read
+    /// and hold: the stage converts them as it reads), else f32.
+    Native,
+}
+
+impl BrickData {
+    pub fn samples(&self) -> Samples<'_> {
+        if self.values.is_empty() && !self.native.is_empty() {
+            Samples::U16(&self.native)
+        } else {
+            Samples::F32(&self.values)
+        }
+    }
 }
 
 /// Owns the worker pool and the progress reporter for one job.
@@ -176,11 +201,13 @@ impl Driver {
         &self.pool
     }
 
-    /// Runs `work` over every brick of `grid` — each given its samples and a per-worker
-    /// scratch `W` — and hands the results to `sink` in brick order.
+    /// Runs `work` over every brick of `grid` — each given its samples (as `form` asks,
+    /// [`BrickData::samples`]) and a per-worker scratch `W` — and hands the results to
+    /// `sink` in brick order.
     pub fn map_bricks<T, W, E, F, S>(
         &self,
         stage: &str,
+        form: SampleForm,
         volume: &dyn Volume,
         grid: &BrickGrid,
         work: F,
@@ -194,16 +221,18 @@ impl Driver {
         S: FnMut(Brick, T) -> Result<(), E>,
     {
         let bricks: Vec<Brick> = grid.bricks().collect();
-        self.bricks_inner(stage, volume, &bricks, None, None, work, sink)
+        self.bricks_inner(stage, form, volume, &bricks, None, None, work, sink)
     }
 
     /// [`Driver::map_bricks`] for a phase of a resumable job: a brick whose unit `store`
     /// holds (from an earlier, interrupted run) is not read nor computed again; every
     /// computed brick's result is saved there before the sink sees it. Stops with
     /// [`Halt::Interrupted`] at the next brick after Ctrl-C.
+    #[allow(clippy::too_many_arguments)]
     pub fn map_bricks_saved<T, W, E, F, S>(
         &self,
         stage: &str,
+        form: SampleForm,
         volume: &dyn Volume,
         grid: &BrickGrid,
         store: Option<&UnitStore>,
@@ -218,14 +247,16 @@ impl Driver {
         S: FnMut(Brick, T) -> Result<(), E>,
     {
         let bricks: Vec<Brick> = grid.bricks().collect();
-        self.map_some_bricks_saved(stage, volume, &bricks, store, work, sink)
+        self.map_some_bricks_saved(stage, form, volume, &bricks, store, work, sink)
     }
 
     /// [`Driver::map_bricks_saved`] over some bricks of a grid only, in the given order
     /// (units are numbered by brick index; bricks not listed are not read).
+    #[allow(clippy::too_many_arguments)]
     pub fn map_some_bricks_saved<T, W, E, F, S>(
         &self,
         stage: &str,
+        form: SampleForm,
         volume: &dyn Volume,
         bricks: &[Brick],
         store: Option<&UnitStore>,
@@ -242,6 +273,7 @@ impl Driver {
         let codec = store.map(|s| s as &dyn Codec<T>);
         self.bricks_inner(
             stage,
+            form,
             volume,
             bricks,
             codec,
@@ -255,6 +287,7 @@ impl Driver {
     fn bricks_inner<T, W, E, F, S>(
         &self,
         stage: &str,
+        form: SampleForm,
         volume: &dyn Volume,
         bricks: &[Brick],
         codec: Option<&dyn Codec<T>>,
@@ -270,21 +303,39 @@ impl Driver {
         S: FnMut(Brick, T) -> Result<(), E>,
     {
         // Buffers return here once a worker is done with them, so at most `in_flight` exist.
-        let (free_tx, free_rx) = unbounded::<Vec<f32>>();
+        let (free_tx, free_rx) = unbounded::<(Vec<f32>, Vec<u16>)>();
+        let native = form == SampleForm::Native && volume.info().dtype == crate::volume::DType::U16;
         let load = |brick: Brick| -> Result<BrickData, E> {
-            let mut values = free_rx.try_recv().unwrap_or_default();
+            let (mut values, mut raw) = free_rx.try_recv().unwrap_or_default();
             // `read_box` writes every entry: only a grown buffer needs filling first.
-            values.resize(brick.sample.len() as usize, 0.0);
+            let n = brick.sample.len() as usize;
+            if native {
+                raw.resize(n, 0);
+                if volume.read_box_u16(&brick.sample, &mut raw) {
+                    values.clear();
+                    return Ok(BrickData {
+                        brick,
+                        values,
+                        native: raw,
+                    });
+                }
+                raw.clear();
+            }
+            values.resize(n, 0.0);
             volume.read_box(&brick.sample, &mut values);
-            Ok(BrickData { brick, values })
+            Ok(BrickData {
+                brick,
+                values,
+                native: raw,
+            })
         };
         let work = |data: BrickData, scratch: &mut W| -> Result<T, E> {
             let r = work(&data, scratch);
-            let _ = free_tx.send(data.values);
+            let _ = free_tx.send((data.values, data.native));
             r
         };
         // Samples, and results and scratch of about as much again.
-        let bytes = bricks.first().map_or(0, |b| b.sample.len()) * 4 * 2;
+        let bytes = bricks.first().map_or(0, |b| b.sample.len()) * if native { 2 } else { 4 } * 2;
         self.run_inner(
             stage,
             "bricks",
@@ -559,6 +610,85 @@ mod tests {
         })
     }
 
+    /// [`Hashed`] as a volume of 16-bit unsigned samples.
+    struct Hashed16(VolumeInfo);
+
+    impl Volume for Hashed16 {
+        fn info(&self) -> &VolumeInfo {
+            &self.0
+        }
+        fn read_box(&self, ext: &Extent, out: &mut [f32]) {
+            for (n, p) in ext.points().enumerate() {
+                out[n] = value(self.0.dims, p);
+            }
+        }
+        fn read_box_u16(&self, ext: &Extent, out: &mut [u16]) -> bool {
+            for (n, p) in ext.points().enumerate() {
+                out[n] = value(self.0.dims, p) as u16;
+            }
+            true
+        }
+    }
+
+    /// Every brick's samples as the stage got them: `true` where they came as u16.
+    fn samples_of(v: &dyn Volume, form: SampleForm) -> Vec<(bool, Vec<f32>)> {
+        let grid = BrickGrid::new(v.info().dims, [5, 4, 3], [1, 2, 1]);
+        let driver = Driver::new(2, Progress::quiet()).unwrap();
+        let mut out = Vec::new();
+        driver
+            .map_bricks(
+                "test",
+                form,
+                v,
+                &grid,
+                |d: &BrickData, _: &mut ()| -> Result<_, ()> {
+                    Ok(match d.samples() {
+                        Samples::F32(s) => (false, s.to_vec()),
+                        Samples::U16(s) => (true, s.iter().map(|&v| v as f32).collect()),
+                    })
+                },
+                |_, r| {
+                    out.push(r);
+                    Ok(())
+                },
+            )
+            .unwrap();
+        out
+    }
+
+    #[test]
+    fn a_stage_asking_for_native_samples_gets_a_u16_volumes_own_and_f32_of_any_other() {
+        let dims = [11, 9, 7];
+        let info = |dtype| VolumeInfo {
+            dims,
+            dtype,
+            spacing: [1.0; 3],
+            origin: [0.0; 3],
+        };
+        let want: Vec<(bool, Vec<f32>)> = samples_of(&Hashed(info(DType::F32)), SampleForm::F32);
+        assert!(want.len() > 10 && want.iter().all(|(u, _)| !u));
+        // Buffers are reused from brick to brick: each brick's values are its own.
+        assert!(want.windows(2).all(|w| w[0].1 != w[1].1));
+        let native = samples_of(&Hashed16(info(DType::U16)), SampleForm::Native);
+        assert!(
+            native.iter().all(|(u, _)| *u),
+            "a u16 volume gives u16 samples"
+        );
+        assert_eq!(
+            native.iter().map(|(_, v)| v).collect::<Vec<_>>(),
+            want.iter().map(|(_, v)| v).collect::<Vec<_>>()
+        );
+        // Asked for f32, or a volume of another type: f32.
+        assert_eq!(
+            samples_of(&Hashed16(info(DType::U16)), SampleForm::F32),
+            want
+        );
+        assert_eq!(
+            samples_of(&Hashed(info(DType::F32)), SampleForm::Native),
+            want
+        );
+    }
+
     /// Per-voxel 3×3×3 sum over each core, collected in sink order: a stage with a halo.
     fn box_sums(dims: [u64; 3], core: [u64; 3], threads: usize) -> Vec<(u64, f32)> {
         let v = hashed(dims);
@@ -568,6 +698,7 @@ mod tests {
         driver
             .map_bricks(
                 "test",
+                SampleForm::F32,
                 &v,
                 &grid,
                 |d: &BrickData, _: &mut ()| -> Result<Vec<(u64, f32)>, ()> {
@@ -632,6 +763,7 @@ mod tests {
             driver
                 .map_bricks(
                     "t",
+                    SampleForm::F32,
                     &v,
                     &grid,
                     |d: &BrickData, _: &mut ()| -> Result<(), String> {

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use memmap2::Mmap;
 
+use super::DType;
 use super::dtype::{Endian, decode_into};
 use super::{Volume, VolumeError, VolumeInfo};
 use crate::grid::Extent;
@@ -95,6 +96,32 @@ impl Volume for MappedVolume {
     }
 
     fn read_box(&self, ext: &Extent, out: &mut [f32]) {
+        let (dt, endian) = (self.info.dtype, self.endian);
+        self.read_rows(ext, out, |bytes, o| decode_into(dt, endian, bytes, o));
+    }
+
+    fn read_box_u16(&self, ext: &Extent, out: &mut [u16]) -> bool {
+        if self.info.dtype != DType::U16 {
+            return false;
+        }
+        let endian = self.endian;
+        self.read_rows(ext, out, |bytes, o| {
+            for (v, b) in o.iter_mut().zip(bytes.chunks_exact(2)) {
+                let b = [b[0], b[1]];
+                *v = match endian {
+                    Endian::Little => u16::from_le_bytes(b),
+                    Endian::Big => u16::from_be_bytes(b),
+                };
+            }
+        });
+        true
+    }
+}
+
+impl MappedVolume {
+    /// The clamped box read of [`Volume::read_box`], `decode` turning the bytes of the part
+    /// of a row inside the volume into its samples.
+    fn read_rows<T: Copy>(&self, ext: &Extent, out: &mut [T], decode: impl Fn(&[u8], &mut [T])) {
         assert_eq!(
             out.len() as u64,
             ext.len(),
@@ -147,20 +174,16 @@ impl Volume for MappedVolume {
             }
             let b = row_at(r);
             if inside {
-                decode_into(
-                    dt,
-                    self.endian,
-                    &self.map[b..b + row_bytes],
-                    &mut o[lead..lead + inner],
-                );
+                decode(&self.map[b..b + row_bytes], &mut o[lead..lead + inner]);
                 let first = o[lead];
                 let last = o[lead + inner - 1];
                 o[..lead].fill(first);
                 o[lead + inner..].fill(last);
             } else {
-                let mut v = [0f32];
-                decode_into(dt, self.endian, &self.map[b..b + size], &mut v);
-                o.fill(v[0]);
+                let v = &mut o[..1];
+                decode(&self.map[b..b + size], v);
+                let v = v[0];
+                o.fill(v);
             }
         }
     }
@@ -194,7 +217,6 @@ fn prefetch(bytes: &[u8], at: usize, len: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::volume::DType;
     use std::io::Write;
 
     fn volume(dims: [u64; 3], endian: Endian) -> (tempfile::NamedTempFile, MappedVolume) {
@@ -246,10 +268,42 @@ mod tests {
             for e in boxes {
                 let mut out = vec![0f32; e.len() as usize];
                 v.read_box(&e, &mut out);
+                let mut raw = vec![0u16; e.len() as usize];
+                assert!(
+                    v.read_box_u16(&e, &mut raw),
+                    "a u16 volume reads its own samples"
+                );
                 for (n, p) in e.points().enumerate() {
                     assert_eq!(out[n], expected(dims, p), "{endian:?} box {e:?} at {p:?}");
+                    assert_eq!(
+                        raw[n] as f32,
+                        expected(dims, p),
+                        "u16: {endian:?} box {e:?} at {p:?}"
+                    );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn only_a_sixteen_bit_unsigned_volume_reads_its_own_samples() {
+        let mut f = tempfile::NamedTempFile::new().unwrap();
+        f.write_all(&[7u8; 64]).unwrap();
+        f.flush().unwrap();
+        for dtype in [DType::U8, DType::I16, DType::F32] {
+            let info = VolumeInfo {
+                dims: [2, 2, 2],
+                dtype,
+                spacing: [1.0; 3],
+                origin: [0.0; 3],
+            };
+            let v = MappedVolume::open(f.path(), 0, Endian::Little, info).unwrap();
+            let mut raw = vec![1u16; 8];
+            assert!(
+                !v.read_box_u16(&Extent::new([0; 3], [2; 3]), &mut raw),
+                "{dtype:?}"
+            );
+            assert_eq!(raw, vec![1u16; 8], "{dtype:?}: the buffer is left alone");
         }
     }
 

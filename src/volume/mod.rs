@@ -51,6 +51,27 @@ impl VolumeInfo {
     }
 }
 
+/// Samples of a box in the form they were read: f32, or a volume's own 16-bit unsigned
+/// samples ([`Volume::read_box_u16`]).
+#[derive(Clone, Copy, Debug)]
+pub enum Samples<'a> {
+    F32(&'a [f32]),
+    U16(&'a [u16]),
+}
+
+impl Samples<'_> {
+    pub fn len(&self) -> usize {
+        match self {
+            Samples::F32(v) => v.len(),
+            Samples::U16(v) => v.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// Any CT volume, read as f32 boxes.
 pub trait Volume: Send + Sync {
     fn info(&self) -> &VolumeInfo;
@@ -60,6 +81,14 @@ pub trait Volume: Send + Sync {
     /// (edge replication, METHOD.md "Bricks"). Every entry of `out` is written (callers
     /// reuse buffers without clearing them).
     fn read_box(&self, ext: &Extent, out: &mut [f32]);
+
+    /// [`Volume::read_box`] in the volume's own 16-bit unsigned samples, for a volume that
+    /// stores them (half the bytes of f32 for a stage that converts as it reads); `false`,
+    /// with `out` untouched, for any other.
+    fn read_box_u16(&self, ext: &Extent, out: &mut [u16]) -> bool {
+        let _ = (ext, out);
+        false
+    }
 }
 
 /// A decoder that writes the voxels, x fastest, in the [`Source`]'s dtype and endianness.

@@ -6,17 +6,68 @@
 
 use crate::grid::Extent;
 
+/// A sample type Step 1 reads: f32, or a volume's own 16-bit unsigned samples (converted
+/// exactly as they are read, so that both give the same bits).
+pub trait Sample: Copy + Send + Sync + 'static {
+    fn f32(self) -> f32;
+    fn f64(self) -> f64;
+
+    /// [`gradient_row`] over rows of this type.
+    fn gradient_row(rows: [&[Self]; 6], half: [f32; 3], out: [&mut [f32]; 3]);
+}
+
+impl Sample for f32 {
+    #[inline(always)]
+    fn f32(self) -> f32 {
+        self
+    }
+
+    #[inline(always)]
+    fn f64(self) -> f64 {
+        self as f64
+    }
+
+    #[inline]
+    fn gradient_row(rows: [&[f32]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
+        gradient_row(rows, half, out)
+    }
+}
+
+impl Sample for u16 {
+    #[inline(always)]
+    fn f32(self) -> f32 {
+        self as f32
+    }
+
+    #[inline(always)]
+    fn f64(self) -> f64 {
+        self as f64
+    }
+
+    #[inline]
+    fn gradient_row(rows: [&[u16]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
+        gradient_row_u16(rows, half, out)
+    }
+}
+
 /// A scalar field over `extent`, x fastest.
-#[derive(Clone, Copy)]
-pub struct Field<'a> {
-    pub values: &'a [f32],
+pub struct Field<'a, T = f32> {
+    pub values: &'a [T],
     pub extent: Extent,
     pub sy: usize,
     pub sz: usize,
 }
 
-impl<'a> Field<'a> {
-    pub fn new(values: &'a [f32], extent: Extent) -> Field<'a> {
+impl<T> Clone for Field<'_, T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<T> Copy for Field<'_, T> {}
+
+impl<'a, T> Field<'a, T> {
+    pub fn new(values: &'a [T], extent: Extent) -> Field<'a, T> {
         let s = extent.strides();
         Field {
             values,
@@ -161,13 +212,13 @@ impl GradientRing {
     /// `half` the central-difference coefficients `1/(2 s_i)`; with `scan`, in a plane of its
     /// core, lists the candidates (and counts the histogram). The only per-voxel work of
     /// Step 1.
-    pub fn push_plane(&mut self, field: &Field, half: [f32; 3], scan: Option<Scan>) {
+    pub fn push_plane<T: Sample>(&mut self, field: &Field<T>, half: [f32; 3], scan: Option<Scan>) {
         self.push(field, half, scan, None);
     }
 
-    fn push(
+    fn push<T: Sample>(
         &mut self,
-        field: &Field,
+        field: &Field<T>,
         half: [f32; 3],
         mut scan: Option<Scan>,
         rows: Option<&[bool]>,
@@ -208,7 +259,7 @@ impl GradientRing {
             let gx = &mut self.gx[o0..o0 + nx];
             let gy = &mut self.gy[o0..o0 + nx];
             let gz = &mut self.gz[o0..o0 + nx];
-            gradient_row([xm, xp, ym, yp, zm, zp], half, [gx, gy, gz]);
+            T::gradient_row([xm, xp, ym, yp, zm, zp], half, [gx, gy, gz]);
             let (Some((y0, y1, cx0, cx1)), Some(s)) = (scan_rows, scan.as_mut()) else {
                 continue;
             };
@@ -240,7 +291,7 @@ impl GradientRing {
     /// [`Self::push_plane`] without a scan, computing only the rows `r` (counted from the
     /// region's first) with `rows[r]`: the others keep stale values, which the caller must
     /// not read.
-    pub fn push_plane_rows(&mut self, field: &Field, half: [f32; 3], rows: &[bool]) {
+    pub fn push_plane_rows<T: Sample>(&mut self, field: &Field<T>, half: [f32; 3], rows: &[bool]) {
         self.push(field, half, None, Some(rows));
     }
 
@@ -281,6 +332,22 @@ crate::simd::kernel! {
             gx[x] = (xp[x] - xm[x]) * half[0];
             gy[x] = (yp[x] - ym[x]) * half[1];
             gz[x] = (zp[x] - zm[x]) * half[2];
+        }
+    }
+}
+
+crate::simd::kernel! {
+    /// [`gradient_row`] on 16-bit samples, each converted to f32 (exactly) as it is read.
+    fn gradient_row_u16(rows: [&[u16]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
+        let [xm, xp, ym, yp, zm, zp] = rows;
+        let [gx, gy, gz] = out;
+        let n = gx.len();
+        let (xm, xp, ym, yp, zm, zp) = (&xm[..n], &xp[..n], &ym[..n], &yp[..n], &zm[..n], &zp[..n]);
+        let (gy, gz) = (&mut gy[..n], &mut gz[..n]);
+        for x in 0..n {
+            gx[x] = (xp[x] as f32 - xm[x] as f32) * half[0];
+            gy[x] = (yp[x] as f32 - ym[x] as f32) * half[1];
+            gz[x] = (zp[x] as f32 - zm[x] as f32) * half[2];
         }
     }
 }
@@ -374,18 +441,18 @@ impl Around<'_> {
 
 /// The gradient by central differences at field offset `o` (f64).
 #[inline]
-pub fn gradient_at(field: &Field, o: usize, steps: &Steps) -> [f64; 3] {
+pub fn gradient_at<T: Sample>(field: &Field<T>, o: usize, steps: &Steps) -> [f64; 3] {
     let f = field.values;
     let st = field.strides();
-    std::array::from_fn(|i| (f[o + st[i]] as f64 - f[o - st[i]] as f64) * steps.half[i])
+    std::array::from_fn(|i| (f[o + st[i]].f64() - f[o - st[i]].f64()) * steps.half[i])
 }
 
 /// `φ = eᵀHe` at field offset `o`, with `g` and `H = ∇g` by central differences (stencil
 /// radius 2); 0 where `g = 0`.
-pub fn phi_at(field: &Field, o: usize, steps: &Steps) -> f64 {
+pub fn phi_at<T: Sample>(field: &Field<T>, o: usize, steps: &Steps) -> f64 {
     let f = field.values;
     let st = field.strides();
-    let v = |i: usize| f[i] as f64;
+    let v = |i: usize| f[i].f64();
     let g = gradient_at(field, o, steps);
     let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
     if g2 == 0.0 {
@@ -410,7 +477,7 @@ pub fn phi_at(field: &Field, o: usize, steps: &Steps) -> f64 {
 
 /// The gradient by fourth-order central differences at field offset `o` (stencil radius 2).
 #[inline(always)]
-pub fn gradient4_at(field: &Field, o: usize, steps: &Steps) -> [f64; 3] {
+pub fn gradient4_at<T: Sample>(field: &Field<T>, o: usize, steps: &Steps) -> [f64; 3] {
     let f = field.values;
     let st = field.strides();
     // A loop rather than `array::from_fn`, whose closure is not always inlined here (eight
@@ -419,10 +486,10 @@ pub fn gradient4_at(field: &Field, o: usize, steps: &Steps) -> [f64; 3] {
     for i in 0..3 {
         let s = st[i];
         let (m2, m1, p1, p2) = (
-            f[o - 2 * s] as f64,
-            f[o - s] as f64,
-            f[o + s] as f64,
-            f[o + 2 * s] as f64,
+            f[o - 2 * s].f64(),
+            f[o - s].f64(),
+            f[o + s].f64(),
+            f[o + 2 * s].f64(),
         );
         g[i] = (m2 - p2 + 8.0 * (p1 - m1)) * steps.twelfth[i];
     }

@@ -1,7 +1,8 @@
 //! Step 1 of METHOD.md: sub-voxel edge-points with normals, as a pure function over a brick.
 //!
 //! [`detect`] takes a brick's samples (its sample extent: the core grown by [`halo`], values
-//! outside the volume replicating the edge voxel) and returns, for each voxel of the core
+//! outside the volume replicating the edge voxel; as f32, or as a u16 volume's own samples,
+//! which give the same bits at half the bytes) and returns, for each voxel of the core
 //! that is a 3D Canny edge-voxel with `|g| > floor`, its sub-voxel point, unit normal, `|g|`,
 //! global index and (for a sample of them) a blur estimate, sorted by global index. The
 //! hysteresis that decides which to keep is global ([`super::hysteresis`]) and its thresholds
@@ -55,7 +56,10 @@ pub mod smooth;
 pub mod subvoxel;
 
 use crate::grid::{Extent, global_index};
-use derivatives::{Around, Candidate, Field, GradientRing, Scan, Steps, gradient4_at, phi_at};
+pub use crate::volume::Samples;
+use derivatives::{
+    Around, Candidate, Field, GradientRing, Sample, Scan, Steps, gradient4_at, phi_at,
+};
 pub use sigma::{
     BlurEstimate, BlurSample, DataThresholds, GradientHistogram, Thresholds, data_thresholds,
     estimate_blur, estimate_sigma, estimation_floors, field_sigma, noise_low, thresholds,
@@ -364,7 +368,7 @@ struct PhiCache<'a> {
 
 impl PhiCache<'_> {
     #[inline]
-    fn get(&mut self, o: usize, field: &Field, fo: usize, steps: &Steps) -> f64 {
+    fn get<T: Sample>(&mut self, o: usize, field: &Field<T>, fo: usize, steps: &Steps) -> f64 {
         let v = self.values[o];
         if !v.is_nan() {
             return v as f64;
@@ -491,7 +495,7 @@ crate::simd::kernel! {
 /// per physical length), with sub-voxel points and normals. `samples` is laid out over
 /// `sample`, which must contain `core` grown by [`halo`]`(params)`.
 pub fn detect(
-    samples: &[f32],
+    samples: Samples,
     sample: &Extent,
     core: &Extent,
     params: &EdgeParams,
@@ -506,7 +510,7 @@ pub fn detect(
 /// (the same components, numbered in the same order) — found once for the pruning instead
 /// of twice.
 pub fn detect_labelled(
-    samples: &[f32],
+    samples: Samples,
     sample: &Extent,
     core: &Extent,
     params: &EdgeParams,
@@ -547,7 +551,7 @@ pub struct Survey {
 /// the non-maximum suppression above the blur floor, and the sub-voxel work only at the
 /// points sampled for the blur — a small fraction of [`detect`]'s cost.
 pub fn survey(
-    samples: &[f32],
+    samples: Samples,
     sample: &Extent,
     core: &Extent,
     params: &EdgeParams,
@@ -571,16 +575,16 @@ pub fn survey(
 }
 
 /// What every voxel's sub-steps share.
-struct Ctx<'a> {
+struct Ctx<'a, T> {
     params: &'a EdgeParams,
-    field: Field<'a>,
+    field: Field<'a, T>,
     steps: Steps,
     d: f64,
     inv_spacing: [f64; 3],
     needs_phi: bool,
 }
 
-impl Ctx<'_> {
+impl<T: Sample> Ctx<'_, T> {
     /// The gradient line through a voxel of gradient `g`: `|g|`, e, t, dir (voxels per unit
     /// s), t·dir.
     #[inline]
@@ -769,13 +773,13 @@ impl Ctx<'_> {
 }
 
 fn run(
-    samples: &[f32],
+    samples: Samples,
     sample: &Extent,
     core: &Extent,
     params: &EdgeParams,
     floor: f32,
     scratch: &mut EdgeScratch,
-    mut survey: Option<&mut sigma::GradientHistogram>,
+    survey: Option<&mut sigma::GradientHistogram>,
 ) -> Result<BrickEdges, EdgeError> {
     params.validate()?;
     let halo = halo(params);
@@ -792,7 +796,7 @@ fn run(
             dims: params.dims,
         });
     }
-    let mut out = BrickEdges {
+    let out = BrickEdges {
         core: *core,
         dims: params.dims,
         points: Vec::new(),
@@ -809,26 +813,76 @@ fn run(
         })));
     }
 
-    // 1. The field derivatives are taken on.
+    // 1. The field derivatives are taken on: the samples as they were read, or smoothed.
     let reach = field_radius(params);
     let field_extent = core.pad_by([reach; 3]);
-    let field = match params.smooth {
-        Some(s) => {
+    match (params.smooth, samples) {
+        (Some(s), samples) => {
             let w = smooth::gaussian_weights(s);
-            smooth::smooth(
-                samples,
-                sample,
-                &field_extent,
-                &w,
-                &mut scratch.tmp_a,
-                &mut scratch.tmp_b,
-                &mut scratch.smoothed,
+            let mut smoothed = std::mem::take(&mut scratch.smoothed);
+            match samples {
+                Samples::F32(v) => smooth::smooth(
+                    v,
+                    sample,
+                    &field_extent,
+                    &w,
+                    &mut scratch.tmp_a,
+                    &mut scratch.tmp_b,
+                    &mut smoothed,
+                ),
+                Samples::U16(v) => smooth::smooth(
+                    v,
+                    sample,
+                    &field_extent,
+                    &w,
+                    &mut scratch.tmp_a,
+                    &mut scratch.tmp_b,
+                    &mut smoothed,
+                ),
+            }
+            let r = sweep(
+                Field::new(&smoothed, field_extent),
+                core,
+                params,
+                floor,
+                scratch,
+                survey,
+                out,
             );
-            Field::new(&scratch.smoothed, field_extent)
+            scratch.smoothed = smoothed;
+            r
         }
-        None => Field::new(samples, *sample),
-    };
+        (None, Samples::F32(v)) => sweep(
+            Field::new(v, *sample),
+            core,
+            params,
+            floor,
+            scratch,
+            survey,
+            out,
+        ),
+        (None, Samples::U16(v)) => sweep(
+            Field::new(v, *sample),
+            core,
+            params,
+            floor,
+            scratch,
+            survey,
+            out,
+        ),
+    }
+}
 
+/// Steps 2–5 of [`run`] on `field`, the samples or their smoothing.
+fn sweep<T: Sample>(
+    field: Field<T>,
+    core: &Extent,
+    params: &EdgeParams,
+    floor: f32,
+    scratch: &mut EdgeScratch,
+    mut survey: Option<&mut sigma::GradientHistogram>,
+    mut out: BrickEdges,
+) -> Result<BrickEdges, EdgeError> {
     let needs_phi = params.subvoxel == Subvoxel::ZeroCrossing || params.normals == Normals::Paper;
     let phi_extent = core.pad_by(
         [INTERPOLATION_RADIUS

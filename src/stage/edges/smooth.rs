@@ -27,8 +27,8 @@ pub fn gaussian_weights(sigma: f64) -> Vec<f32> {
 
 /// Smooths `samples` (laid out over `sample`) into `out`, laid out over `target`; `sample`
 /// must contain `target` grown by the radius. `tmp_a`, `tmp_b` are reused scratch.
-pub(super) fn smooth(
-    samples: &[f32],
+pub(super) fn smooth<T: super::derivatives::Sample>(
+    samples: &[T],
     sample: &Extent,
     target: &Extent,
     weights: &[f32],
@@ -53,7 +53,7 @@ pub(super) fn smooth(
             for (k, &w) in weights.iter().enumerate() {
                 let src = &samples[base + k..base + k + nx];
                 for (d, &s) in dst.iter_mut().zip(src) {
-                    *d += w * s;
+                    *d += w * s.f32();
                 }
             }
             row += 1;
