@@ -66,7 +66,7 @@ pub use sigma::{
 };
 use subvoxel::{
     cells, gaussian_offset, interpolate_gradient, interpolate_gradient_cubic,
-    interpolate_gradient_cubic4, interpolate_gradient4, parabola_offset, zero_crossing,
+    interpolate_gradient4, parabola_offset, zero_crossing,
 };
 
 /// Errors of Step 1. The parameter errors name the flag at fault.
@@ -426,13 +426,27 @@ fn offset_by(o: usize, d: [isize; 3], sy: usize, sz: usize) -> usize {
     (o as isize + d[0] + d[1] * sy as isize + d[2] * sz as isize) as usize
 }
 
+/// The gradient line through a voxel: `e`, `t`, `dir` (voxels per unit `s`), `delta =
+/// t·dir` (the displacement of `u+` from `v`, in voxels) and, where `u±` lie on faces of the
+/// 3×3×3 block, the faces' axis.
+#[derive(Clone, Copy)]
+struct Line {
+    e: [f64; 3],
+    t: f64,
+    dir: [f64; 3],
+    delta: [f64; 3],
+    face: Option<usize>,
+}
+
 /// The gradient line through a voxel of gradient `g` (`d` the smallest spacing, `s` the
-/// inverse spacings): `|g|`, e, t, dir (voxels per unit s), t·dir. Written out rather than
-/// through array closures, which are not always inlined here, the hottest arithmetic of
-/// Step 1.
+/// inverse spacings): `|g|`, e, t, dir (voxels per unit s), t·dir — the non-maximum
+/// suppression's `u±` (trilinear interpolation is as cheap inside the block as on its faces,
+/// so they are taken as the products give them, within an ulp of the faces). Written out
+/// rather than through array closures, which are not always inlined here, the hottest
+/// arithmetic of Step 1.
 #[inline(always)]
 #[allow(clippy::type_complexity)]
-fn gradient_line(g: [f64; 3], d: f64, s: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
+fn line_parts(g: [f64; 3], d: f64, s: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
     let m = norm(g);
     let inv = 1.0 / m;
     let e = [g[0] * inv, g[1] * inv, g[2] * inv];
@@ -442,7 +456,47 @@ fn gradient_line(g: [f64; 3], d: f64, s: [f64; 3]) -> (f64, [f64; 3], f64, [f64;
     (m, e, t, dir, [dir[0] * t, dir[1] * t, dir[2] * t])
 }
 
-/// [`gradient_line`]'s `|g|` and `t·dir` at four voxels of one plane (`q`, offsets in the
+/// [`line_parts`] as a [`Line`] for the sub-voxel work (`unit[i]`: whether axis `i` has
+/// spacing `d`). Along the dominant axis `k` of `e` (the first of the largest `|e_i|`),
+/// `|delta_k| = d/s_k`: exactly 1 where `s_k = d`, which is set exactly (the products give
+/// `1 ± 1 ulp`), so that `u±` lie on the faces `v ± e_k` and Catmull-Rom there needs the
+/// face's nodes only.
+#[inline(always)]
+fn gradient_line(g: [f64; 3], d: f64, s: [f64; 3], unit: [bool; 3]) -> Line {
+    let (_, e, t, dir, mut delta) = line_parts(g, d, s);
+    let (ax, ay, az) = (e[0].abs(), e[1].abs(), e[2].abs());
+    let k = if ax >= ay && ax >= az {
+        0
+    } else if ay >= az {
+        1
+    } else {
+        2
+    };
+    // (`e` is NaN only where `g = 0`: no face then.)
+    let face = (unit[k] && e[k].is_finite()).then(|| {
+        delta[k] = if e[k] < 0.0 { -1.0 } else { 1.0 };
+        k
+    });
+    Line {
+        e,
+        t,
+        dir,
+        delta,
+        face,
+    }
+}
+
+/// `g` by Catmull-Rom at `v + delta` on `line` (on the face where it has one: the same
+/// values from a quarter of the nodes).
+#[inline(always)]
+fn cubic_on(g: &Around, line: &Line, delta: [f64; 3]) -> [f64; 3] {
+    match line.face {
+        Some(k) => subvoxel::interpolate_gradient_cubic_face(g, k, delta),
+        None => interpolate_gradient_cubic(g, delta),
+    }
+}
+
+/// [`line_parts`]' `|g|` and `t·dir` at four voxels of one plane (`q`, offsets in the
 /// plane whose origin `g` is around), lane by lane.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)]
@@ -456,7 +510,7 @@ fn lines4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> ([f64; 4], [[f64; 4];
     let mut m = [0.0f64; 4];
     let mut delta = [[0.0f64; 4]; 3];
     for l in 0..4 {
-        let (ml, _, _, _, dl) = gradient_line(gv[l], d, s);
+        let (ml, _, _, _, dl) = line_parts(gv[l], d, s);
         m[l] = ml;
         for i in 0..3 {
             delta[i][l] = dl[i];
@@ -479,15 +533,23 @@ crate::simd::kernel! {
 }
 
 crate::simd::kernel! {
-    /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels ([`Ctx::cubic4`]).
-    fn cubic_norms4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> [(f64, f64); 4] {
-        let (_, delta) = lines4(g, q, d, s);
-        let (c, a) = (
-            interpolate_gradient_cubic4(g, q, &delta),
-            interpolate_gradient_cubic4(g, q, &negated(&delta)),
-        );
-        let (a, c) = (norm4(&a), norm4(&c));
-        [(a[0], c[0]), (a[1], c[1]), (a[2], c[2]), (a[3], c[3])]
+    /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels ([`Ctx::cubic4`]), each on its face
+    /// where it has one ([`cubic_on`]).
+    fn cubic_norms4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3], unit: [bool; 3]) -> [(f64, f64); 4] {
+        let mut out = [(0.0, 0.0); 4];
+        for (l, o) in out.iter_mut().enumerate() {
+            let at = Around {
+                plane: g.plane.map(|p| p + q[l] as usize),
+                ..*g
+            };
+            let line = gradient_line(at.at([0, 0, 0]), d, s, unit);
+            let dl = line.delta;
+            *o = (
+                norm(cubic_on(&at, &line, [-dl[0], -dl[1], -dl[2]])),
+                norm(cubic_on(&at, &line, dl)),
+            );
+        }
+        out
     }
 }
 
@@ -581,6 +643,8 @@ struct Ctx<'a, T> {
     steps: Steps,
     d: f64,
     inv_spacing: [f64; 3],
+    /// The axes whose spacing is `d`.
+    unit: [bool; 3],
     needs_phi: bool,
 }
 
@@ -589,15 +653,15 @@ impl<T: Sample> Ctx<'_, T> {
     /// s), t·dir.
     #[inline]
     #[allow(clippy::type_complexity)]
-    fn line(&self, g: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3], [f64; 3]) {
-        gradient_line(g, self.d, self.inv_spacing)
+    fn line(&self, g: [f64; 3]) -> Line {
+        gradient_line(g, self.d, self.inv_spacing, self.unit)
     }
 
     /// The non-maximum suppression at a voxel: `(|g(v)|, |g(u−)|, |g(u+)|)` if it is an
     /// edge-voxel.
     #[inline]
     fn maximum(&self, g: &Around) -> Option<(f64, f64, f64)> {
-        let (m, _, _, _, delta) = self.line(g.at([0, 0, 0]));
+        let (m, _, _, _, delta) = line_parts(g.at([0, 0, 0]), self.d, self.inv_spacing);
         let c = norm(interpolate_gradient(g, delta));
         if m <= c {
             // Not a maximum whatever a is: no need to interpolate it.
@@ -620,7 +684,7 @@ impl<T: Sample> Ctx<'_, T> {
     /// plane whose origin `g` is around), lane by lane: the values [`Ctx::point`] computes.
     #[inline]
     fn cubic4(&self, g: &Around, q: [u32; 4]) -> [(f64, f64); 4] {
-        cubic_norms4(g, q, self.d, self.inv_spacing)
+        cubic_norms4(g, q, self.d, self.inv_spacing, self.unit)
     }
 
     #[inline]
@@ -654,7 +718,8 @@ impl<T: Sample> Ctx<'_, T> {
         } = *mx;
         let (field, steps, params) = (&self.field, &self.steps, self.params);
         let spacing = params.spacing;
-        let (_, e, t, dir, delta) = self.line(g.at([0, 0, 0]));
+        let line = self.line(g.at([0, 0, 0]));
+        let (e, t, dir, delta) = (line.e, line.t, line.dir, line.delta);
         let fo = field.offset(v);
         let po = if self.needs_phi {
             phi.extent.offset_of(v)
@@ -666,8 +731,8 @@ impl<T: Sample> Ctx<'_, T> {
         let s_par = parabola_offset(a, m, c, t);
         let (ac, cc) = cubic.unwrap_or_else(|| {
             (
-                norm(interpolate_gradient_cubic(g, delta.map(|c| -c))),
-                norm(interpolate_gradient_cubic(g, delta)),
+                norm(cubic_on(g, &line, delta.map(|c| -c))),
+                norm(cubic_on(g, &line, delta)),
             )
         });
         let s_gauss = gaussian_offset(ac, m, cc, t);
@@ -909,6 +974,7 @@ fn sweep<T: Sample>(
         steps: Steps::new(params.spacing),
         d: params.d(),
         inv_spacing: params.spacing.map(|s| 1.0 / s),
+        unit: params.spacing.map(|s| s == params.d()),
         needs_phi,
     };
     let half = ctx.steps.half.map(|h| h as f32);

@@ -208,27 +208,76 @@ fn cubic_in(a: &[f32], first: &[usize; 4], sy: usize, wzy: &[f64; 16], wx: &[f64
     wx[0] * acc[0] + wx[1] * acc[1] + wx[2] * acc[2] + wx[3] * acc[3]
 }
 
-/// [`interpolate_gradient_cubic`] at four voxels of one plane (`q`, offsets in the plane
-/// whose origin `g` is around), lane by lane: the same results to the bit (and with
-/// AVX2, [`crate::simd`]).
+/// [`interpolate_gradient_cubic`] where the point lies on a face of the 3×3×3 block
+/// (`delta[k] = ±1` exactly, as [`super`]'s gradient line puts `u±` when the spacing along
+/// its dominant axis `k` is the smallest): the Catmull-Rom weights along `k` are then `0, 1,
+/// 0, 0` or `0, 0, 1, 0`, so only the face's 4×4 nodes count. They are weighed and summed in
+/// the order `interpolate_gradient_cubic` takes them, where the others add zeros: the same
+/// values (a zero's sign aside) from a quarter of the nodes.
 #[inline(always)]
-pub fn interpolate_gradient_cubic4(
-    g: &Around,
-    q: [u32; 4],
-    delta: &[[f64; 4]; 3],
-) -> [[f64; 4]; 3] {
-    let mut out = [[0.0f64; 4]; 3];
-    for l in 0..4 {
-        let at = Around {
-            plane: g.plane.map(|p| p + q[l] as usize),
-            ..*g
-        };
-        let v = interpolate_gradient_cubic(&at, [delta[0][l], delta[1][l], delta[2][l]]);
-        for i in 0..3 {
-            out[i][l] = v[i];
+pub fn interpolate_gradient_cubic_face(g: &Around, k: usize, delta: [f64; 3]) -> [f64; 3] {
+    let (b, f) = cells(delta);
+    let (wx, wy, wz) = (catmull_rom(f[0]), catmull_rom(f[1]), catmull_rom(f[2]));
+    // The node (0..4, from one before the cell) of the face along `k`.
+    let live = if delta[k] < 0.0 { 1 } else { 2 };
+    let first = |kz: usize| g.offset([b[0] - 1, b[1] - 1, b[2] - 1 + kz as isize]);
+    match k {
+        // The plane z = ±1: four rows of four nodes.
+        2 => {
+            let f0 = first(live);
+            let rows = [f0, f0 + g.sy, f0 + 2 * g.sy, f0 + 3 * g.sy];
+            [
+                cubic_rows(g.gx, &rows, &wy, &wx),
+                cubic_rows(g.gy, &rows, &wy, &wx),
+                cubic_rows(g.gz, &rows, &wy, &wx),
+            ]
+        }
+        // The plane y = ±1: one row in each of the four planes.
+        1 => {
+            let rows = [0, 1, 2, 3].map(|kz| first(kz) + live * g.sy);
+            [
+                cubic_rows(g.gx, &rows, &wz, &wx),
+                cubic_rows(g.gy, &rows, &wz, &wx),
+                cubic_rows(g.gz, &rows, &wz, &wx),
+            ]
+        }
+        // The plane x = ±1: one node in each of the sixteen rows.
+        _ => {
+            let firsts = [0, 1, 2, 3].map(|kz| first(kz) + live);
+            [
+                cubic_column(g.gx, &firsts, g.sy, &wz, &wy),
+                cubic_column(g.gy, &firsts, g.sy, &wz, &wy),
+                cubic_column(g.gz, &firsts, g.sy, &wz, &wy),
+            ]
         }
     }
-    out
+}
+
+/// Four rows of four nodes weighted by `w` and summed node by node, then the x weights (as
+/// [`cubic_in`] sums the rows whose weight is not zero).
+#[inline(always)]
+fn cubic_rows(a: &[f32], rows: &[usize; 4], w: &[f64; 4], wx: &[f64; 4]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for (&r, w) in rows.iter().zip(w) {
+        let row: &[f32; 4] = a[r..r + 4].try_into().expect("four nodes");
+        for x in 0..4 {
+            acc[x] += w * row[x] as f64;
+        }
+    }
+    wx[0] * acc[0] + wx[1] * acc[1] + wx[2] * acc[2] + wx[3] * acc[3]
+}
+
+/// The nodes `firsts[kz] + j·sy` weighted by `wz[kz]·wy[j]` (as [`cubic_in`] sums the one
+/// column whose x weight is not zero).
+#[inline(always)]
+fn cubic_column(a: &[f32], firsts: &[usize; 4], sy: usize, wz: &[f64; 4], wy: &[f64; 4]) -> f64 {
+    let mut acc = 0.0f64;
+    for (&f, wzk) in firsts.iter().zip(wz) {
+        for (j, wyj) in wy.iter().enumerate() {
+            acc += wzk * wyj * a[f + j * sy] as f64;
+        }
+    }
+    acc
 }
 
 /// The maximum of the Gaussian through `a, b, c` at `−t, 0, t` (the vertex of the parabola
@@ -450,21 +499,65 @@ mod tests {
             let d: [[f64; 4]; 3] =
                 std::array::from_fn(|i| std::array::from_fn(|l| deltas[(l + shift) % 4][i]));
             let got = interpolate_gradient4(&origin, q, &d);
-            let got_cubic = interpolate_gradient_cubic4(&origin, q, &d);
             for l in 0..4 {
                 let dl = [d[0][l], d[1][l], d[2][l]];
                 let want = interpolate_gradient(&around(q[l] as i64), dl);
-                let want_cubic = interpolate_gradient_cubic(&around(q[l] as i64), dl);
                 for i in 0..3 {
                     assert_eq!(got[i][l].to_bits(), want[i].to_bits(), "lane {l} axis {i}");
-                    assert_eq!(
-                        got_cubic[i][l].to_bits(),
-                        want_cubic[i].to_bits(),
-                        "cubic: lane {l} axis {i}"
-                    );
                 }
             }
         }
+    }
+
+    #[test]
+    fn catmull_rom_on_a_face_gives_the_full_stencils_values() {
+        use crate::grid::Extent;
+        let ext = Extent::new([-3, -3, -3], [4, 4, 4]);
+        let h = |p: [i64; 3], k: u64| {
+            let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
+            ((x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15 + k) >> 40) as f32 / 1e3 - 8.0
+        };
+        let (gx, gy, gz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
+            ext.points().map(|p| h(p, 1)).collect(),
+            ext.points().map(|p| h(p, 2)).collect(),
+            ext.points().map(|p| h(p, 3)).collect(),
+        );
+        let g = Around {
+            gx: &gx,
+            gy: &gy,
+            gz: &gz,
+            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
+            sy: ext.strides()[1],
+        };
+        let mut checked = 0;
+        for k in 0..3 {
+            for side in [-1.0, 1.0] {
+                for (a, b) in [(0.3, -0.7), (-1.0, 0.45), (0.0, -0.0), (0.999, 1.0)] {
+                    let (i, j) = match k {
+                        0 => (1, 2),
+                        1 => (0, 2),
+                        _ => (0, 1),
+                    };
+                    let mut d = [0.0; 3];
+                    d[k] = side;
+                    d[i] = a;
+                    d[j] = b;
+                    let full = interpolate_gradient_cubic(&g, d);
+                    let face = interpolate_gradient_cubic_face(&g, k, d);
+                    assert_eq!(face, full, "face {k} at {d:?}");
+                    // On the face, not at a node: the value is not just a grid value.
+                    assert!(full.iter().all(|v| v.is_finite()));
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 24);
+        // Off the face the two differ: the face form does not read the other planes.
+        let d = [0.3, -0.7, 0.9];
+        assert_ne!(
+            interpolate_gradient_cubic_face(&g, 2, d),
+            interpolate_gradient_cubic(&g, d)
+        );
     }
 
     #[test]
