@@ -317,38 +317,36 @@ impl GradientRing {
     }
 }
 
-crate::simd::kernel! {
-    /// Central differences along a row: `g_i = (f(x + e_i) − f(x − e_i)) · half_i`, `rows` the
-    /// field rows at `x ∓ e_x, y ∓ 1, z ∓ 1`. Compiled for AVX2 too, chosen at run time (the
-    /// same IEEE operations, so the same bits; likewise [`magnitude_row`] and
-    /// [`candidates_row`]).
-    fn gradient_row(rows: [&[f32]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
-        let [xm, xp, ym, yp, zm, zp] = rows;
-        let [gx, gy, gz] = out;
-        let n = gx.len();
-        let (xm, xp, ym, yp, zm, zp) = (&xm[..n], &xp[..n], &ym[..n], &yp[..n], &zm[..n], &zp[..n]);
-        let (gy, gz) = (&mut gy[..n], &mut gz[..n]);
-        for x in 0..n {
-            gx[x] = (xp[x] - xm[x]) * half[0];
-            gy[x] = (yp[x] - ym[x]) * half[1];
-            gz[x] = (zp[x] - zm[x]) * half[2];
-        }
+/// Central differences along a row: `g_i = (f(x + e_i) − f(x − e_i)) · half_i`, `rows` the
+/// field rows at `x ∓ e_x, y ∓ 1, z ∓ 1`, each sample converted to f32 (exactly) as it is
+/// read.
+#[inline(always)]
+fn central_differences<T: Sample>(rows: [&[T]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
+    let [xm, xp, ym, yp, zm, zp] = rows;
+    let [gx, gy, gz] = out;
+    let n = gx.len();
+    let (xm, xp, ym, yp, zm, zp) = (&xm[..n], &xp[..n], &ym[..n], &yp[..n], &zm[..n], &zp[..n]);
+    let (gy, gz) = (&mut gy[..n], &mut gz[..n]);
+    for x in 0..n {
+        gx[x] = (xp[x].f32() - xm[x].f32()) * half[0];
+        gy[x] = (yp[x].f32() - ym[x].f32()) * half[1];
+        gz[x] = (zp[x].f32() - zm[x].f32()) * half[2];
     }
 }
 
 crate::simd::kernel! {
-    /// [`gradient_row`] on 16-bit samples, each converted to f32 (exactly) as it is read.
+    /// [`central_differences`] on f32 rows. Compiled for AVX2 too, chosen at run time (the
+    /// same IEEE operations, so the same bits; likewise [`gradient_row_u16`],
+    /// [`magnitude_row`] and [`candidates_row`]).
+    fn gradient_row(rows: [&[f32]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
+        central_differences(rows, half, out)
+    }
+}
+
+crate::simd::kernel! {
+    /// [`central_differences`] on a volume's own 16-bit samples.
     fn gradient_row_u16(rows: [&[u16]; 6], half: [f32; 3], out: [&mut [f32]; 3]) {
-        let [xm, xp, ym, yp, zm, zp] = rows;
-        let [gx, gy, gz] = out;
-        let n = gx.len();
-        let (xm, xp, ym, yp, zm, zp) = (&xm[..n], &xp[..n], &ym[..n], &yp[..n], &zm[..n], &zp[..n]);
-        let (gy, gz) = (&mut gy[..n], &mut gz[..n]);
-        for x in 0..n {
-            gx[x] = (xp[x] as f32 - xm[x] as f32) * half[0];
-            gy[x] = (yp[x] as f32 - ym[x] as f32) * half[1];
-            gz[x] = (zp[x] as f32 - zm[x] as f32) * half[2];
-        }
+        central_differences(rows, half, out)
     }
 }
 

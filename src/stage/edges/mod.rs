@@ -881,60 +881,42 @@ fn run(
     // 1. The field derivatives are taken on: the samples as they were read, or smoothed.
     let reach = field_radius(params);
     let field_extent = core.pad_by([reach; 3]);
-    match (params.smooth, samples) {
-        (Some(s), samples) => {
+    // The same calls on either sample type.
+    macro_rules! on_samples {
+        ($v:ident => $e:expr) => {
+            match samples {
+                Samples::F32($v) => $e,
+                Samples::U16($v) => $e,
+            }
+        };
+    }
+    match params.smooth {
+        Some(s) => {
             let w = smooth::gaussian_weights(s);
             let mut smoothed = std::mem::take(&mut scratch.smoothed);
-            match samples {
-                Samples::F32(v) => smooth::smooth(
-                    v,
-                    sample,
-                    &field_extent,
-                    &w,
-                    &mut scratch.tmp_a,
-                    &mut scratch.tmp_b,
-                    &mut smoothed,
-                ),
-                Samples::U16(v) => smooth::smooth(
-                    v,
-                    sample,
-                    &field_extent,
-                    &w,
-                    &mut scratch.tmp_a,
-                    &mut scratch.tmp_b,
-                    &mut smoothed,
-                ),
-            }
-            let r = sweep(
-                Field::new(&smoothed, field_extent),
-                core,
-                params,
-                floor,
-                scratch,
-                survey,
-                out,
-            );
+            on_samples!(v => smooth::smooth(
+                v,
+                sample,
+                &field_extent,
+                &w,
+                &mut scratch.tmp_a,
+                &mut scratch.tmp_b,
+                &mut smoothed,
+            ));
+            let field = Field::new(&smoothed[..], field_extent);
+            let r = sweep(field, core, params, floor, scratch, survey, out);
             scratch.smoothed = smoothed;
             r
         }
-        (None, Samples::F32(v)) => sweep(
+        None => on_samples!(v => sweep(
             Field::new(v, *sample),
             core,
             params,
             floor,
             scratch,
             survey,
-            out,
-        ),
-        (None, Samples::U16(v)) => sweep(
-            Field::new(v, *sample),
-            core,
-            params,
-            floor,
-            scratch,
-            survey,
-            out,
-        ),
+            out
+        )),
     }
 }
 
