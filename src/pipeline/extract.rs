@@ -395,17 +395,11 @@ pub fn step1(
     )?;
     seconds[1] = clock.elapsed().as_secs_f64() - seconds[0];
 
-    // Global: hysteresis across bricks.
-    // (hysteresis::resolve, with each brick's links found in parallel.)
-    hysteresis::check(&grid, &seams)?;
-    let links: Vec<_> = driver.pool().install(|| {
-        (0..seams.len())
-            .into_par_iter()
-            .map(|b| hysteresis::seam_links(&grid, &seams, b))
-            .collect()
-    });
-    let resolved = hysteresis::join(&seams, &links);
-    drop((seams, links));
+    // Global: hysteresis across bricks, on the driver's pool.
+    let resolved = driver
+        .pool()
+        .install(|| hysteresis::resolve(&grid, &seams))?;
+    drop(seams);
     let kept: Vec<Vec<bool>> = driver.pool().install(|| {
         locals
             .par_iter()

@@ -253,19 +253,22 @@ pub fn label_with(
 }
 
 /// Step 2: joins the seams of all bricks (`seams[b]` from brick `b` of `grid`) and returns,
-/// per brick and seam slot, whether the slot's global component is strong (kept). The
-/// same as [`check`], then [`seam_links`] of every brick (which the driver runs in
-/// parallel), then [`join`].
+/// per brick and seam slot, whether the slot's global component is strong (kept). Each
+/// brick's links to its neighbours are found in parallel (on the rayon pool the caller
+/// installs: the driver's), the union is serial in brick order, so the result does not
+/// depend on the thread count.
 pub fn resolve(grid: &BrickGrid, seams: &[Seam]) -> Result<Vec<Vec<bool>>, HysteresisError> {
+    use rayon::prelude::*;
     check(grid, seams)?;
     let links: Vec<_> = (0..seams.len())
+        .into_par_iter()
         .map(|b| seam_links(grid, seams, b))
         .collect();
     Ok(join(seams, &links))
 }
 
 /// That there is one seam per brick of `grid`, each of its brick's core.
-pub fn check(grid: &BrickGrid, seams: &[Seam]) -> Result<(), HysteresisError> {
+fn check(grid: &BrickGrid, seams: &[Seam]) -> Result<(), HysteresisError> {
     if seams.len() as u64 != grid.len() {
         return Err(HysteresisError::Count {
             got: seams.len(),
@@ -288,7 +291,7 @@ pub fn check(grid: &BrickGrid, seams: &[Seam]) -> Result<(), HysteresisError> {
 /// The links of brick `b`'s seam points to their 26-neighbours in the seams of the bricks
 /// after it (each link between two bricks is found from the lower one): `(slot in b, brick,
 /// slot in that brick)`, in the order [`join`] unites them. `seams` must pass [`check`].
-pub fn seam_links(grid: &BrickGrid, seams: &[Seam], b: usize) -> Vec<(u32, u32, u32)> {
+fn seam_links(grid: &BrickGrid, seams: &[Seam], b: usize) -> Vec<(u32, u32, u32)> {
     let dims = grid.volume.shape();
     let s = &seams[b];
     let mut links = Vec::new();
@@ -319,7 +322,7 @@ pub fn seam_links(grid: &BrickGrid, seams: &[Seam], b: usize) -> Vec<(u32, u32, 
 
 /// Unites the seam slots along `links[b]` ([`seam_links`] of each brick `b`, in brick
 /// order) and returns, per brick and seam slot, whether its global component is strong.
-pub fn join(seams: &[Seam], links: &[Vec<(u32, u32, u32)>]) -> Vec<Vec<bool>> {
+fn join(seams: &[Seam], links: &[Vec<(u32, u32, u32)>]) -> Vec<Vec<bool>> {
     let mut offset = Vec::with_capacity(seams.len() + 1);
     offset.push(0u32);
     for (b, s) in seams.iter().enumerate() {
