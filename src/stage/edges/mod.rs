@@ -533,24 +533,28 @@ crate::simd::kernel! {
 }
 
 crate::simd::kernel! {
-    /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels ([`Ctx::cubic4`]), each on its face
-    /// where it has one ([`cubic_on`]).
-    fn cubic_norms4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3], unit: [bool; 3]) -> [(f64, f64); 4] {
-        let mut out = [(0.0, 0.0); 4];
-        for (l, o) in out.iter_mut().enumerate() {
+    /// The gradient line and `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels
+    /// ([`Ctx::cubic4`]), each on its face where it has one ([`cubic_on`]).
+    fn cubic_norms4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3], unit: [bool; 3]) -> [(Line, (f64, f64)); 4] {
+        std::array::from_fn(|l| {
             let at = Around {
                 plane: g.plane.map(|p| p + q[l] as usize),
                 ..*g
             };
             let line = gradient_line(at.at([0, 0, 0]), d, s, unit);
-            let dl = line.delta;
-            *o = (
-                norm(cubic_on(&at, &line, [-dl[0], -dl[1], -dl[2]])),
-                norm(cubic_on(&at, &line, dl)),
-            );
-        }
-        out
+            (line, cubic_norms(&at, &line))
+        })
     }
+}
+
+/// `|g(u−)|, |g(u+)|` by Catmull-Rom on `line` through the voxel `g` is around.
+#[inline(always)]
+fn cubic_norms(g: &Around, line: &Line) -> (f64, f64) {
+    let dl = line.delta;
+    (
+        norm(cubic_on(g, line, [-dl[0], -dl[1], -dl[2]])),
+        norm(cubic_on(g, line, dl)),
+    )
 }
 
 /// Step 1 on one brick: the edge-voxels of `core` with `|g| > floor` (gradient units: CT value
@@ -649,10 +653,8 @@ struct Ctx<'a, T> {
 }
 
 impl<T: Sample> Ctx<'_, T> {
-    /// The gradient line through a voxel of gradient `g`: `|g|`, e, t, dir (voxels per unit
-    /// s), t·dir.
+    /// The gradient line through a voxel of gradient `g` ([`gradient_line`]).
     #[inline]
-    #[allow(clippy::type_complexity)]
     fn line(&self, g: [f64; 3]) -> Line {
         gradient_line(g, self.d, self.inv_spacing, self.unit)
     }
@@ -680,10 +682,11 @@ impl<T: Sample> Ctx<'_, T> {
         suppression4(g, q, self.d, self.inv_spacing)
     }
 
-    /// `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels of one plane (`q`, offsets in the
-    /// plane whose origin `g` is around), lane by lane: the values [`Ctx::point`] computes.
+    /// The gradient line and `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels of one plane
+    /// (`q`, offsets in the plane whose origin `g` is around), lane by lane: what
+    /// [`Ctx::point`] computes without them.
     #[inline]
-    fn cubic4(&self, g: &Around, q: [u32; 4]) -> [(f64, f64); 4] {
+    fn cubic4(&self, g: &Around, q: [u32; 4]) -> [(Line, (f64, f64)); 4] {
         cubic_norms4(g, q, self.d, self.inv_spacing, self.unit)
     }
 
@@ -703,13 +706,13 @@ impl<T: Sample> Ctx<'_, T> {
     }
 
     /// Steps 4a–4c at an edge-voxel: sub-voxel point, normal, blur estimate.
-    /// `cubic`: `|g(u−)|, |g(u+)|` by Catmull-Rom if the caller has them already (see
-    /// [`Ctx::cubic4`]).
+    /// `cubic`: the gradient line and `|g(u−)|, |g(u+)|` by Catmull-Rom if the caller has
+    /// them already (see [`Ctx::cubic4`]).
     fn point(
         &self,
         g: &Around,
         mx: &Maximum,
-        cubic: Option<(f64, f64)>,
+        cubic: Option<(Line, (f64, f64))>,
         phi: &mut PhiCache,
         stats: &mut EdgeStats,
     ) -> EdgePoint {
@@ -718,8 +721,11 @@ impl<T: Sample> Ctx<'_, T> {
         } = *mx;
         let (field, steps, params) = (&self.field, &self.steps, self.params);
         let spacing = params.spacing;
-        let line = self.line(g.at([0, 0, 0]));
-        let (e, t, dir, delta) = (line.e, line.t, line.dir, line.delta);
+        let (line, (ac, cc)) = cubic.unwrap_or_else(|| {
+            let line = self.line(g.at([0, 0, 0]));
+            (line, cubic_norms(g, &line))
+        });
+        let (e, t, dir) = (line.e, line.t, line.dir);
         let fo = field.offset(v);
         let po = if self.needs_phi {
             phi.extent.offset_of(v)
@@ -729,12 +735,6 @@ impl<T: Sample> Ctx<'_, T> {
 
         // 4a. The sub-voxel point, as a parameter s along the gradient line.
         let s_par = parabola_offset(a, m, c, t);
-        let (ac, cc) = cubic.unwrap_or_else(|| {
-            (
-                norm(cubic_on(g, &line, delta.map(|c| -c))),
-                norm(cubic_on(g, &line, delta)),
-            )
-        });
         let s_gauss = gaussian_offset(ac, m, cc, t);
         let found = match params.subvoxel {
             Subvoxel::Parabola => Some(s_par),
@@ -1113,9 +1113,10 @@ fn sweep<T: Sample>(
 
     // 4. The sub-voxel work at the remaining maxima, in order: the gradient planes around
     // each computed again as the maxima move up through the brick.
-    // Only the rows the maxima read are computed: `y ± 2` (Catmull-Rom's reach and the blur
-    // profile's) in planes `z ± 2`. `rows_of` marks, per plane of the gradient extent, the rows within 2 of a
-    // maximum of that plane; a plane pushed needs the rows of the maxima within 2 planes.
+    // Only the rows the maxima read are computed: `y ± reach` (Catmull-Rom's and the blur
+    // profile's) in planes `z ± reach`. `rows_of` marks, per plane of the gradient extent,
+    // the rows within reach of a maximum of that plane; a plane pushed needs the rows of
+    // the maxima within reach of it.
     out.points.reserve(scratch.maxima.len());
     let gshape = grad_extent.shape().map(|s| s as usize);
     let (ny, nzg) = (gshape[1], gshape[2]);
@@ -1144,7 +1145,7 @@ fn sweep<T: Sample>(
         while ring.next_plane() < z + 3 {
             let p = (ring.next_plane() - grad_extent.min[2]) as usize;
             need.fill(false);
-            for q in p.saturating_sub(2)..(p + 3).min(nzg) {
+            for q in p.saturating_sub(reach)..(p + reach + 1).min(nzg) {
                 for (n, &r) in need.iter_mut().zip(&rows_of[q * ny..(q + 1) * ny]) {
                     *n |= r;
                 }
