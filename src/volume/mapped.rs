@@ -104,16 +104,11 @@ impl Volume for MappedVolume {
         if self.info.dtype != DType::U16 {
             return false;
         }
-        let endian = self.endian;
-        self.read_rows(ext, out, |bytes, o| {
-            for (v, b) in o.iter_mut().zip(bytes.chunks_exact(2)) {
-                let b = [b[0], b[1]];
-                *v = match endian {
-                    Endian::Little => u16::from_le_bytes(b),
-                    Endian::Big => u16::from_be_bytes(b),
-                };
-            }
-        });
+        // The byte order chosen once per box, not per sample.
+        match self.endian {
+            Endian::Little => self.read_rows(ext, out, |b, o| copy_u16(b, o, u16::from_le_bytes)),
+            Endian::Big => self.read_rows(ext, out, |b, o| copy_u16(b, o, u16::from_be_bytes)),
+        }
         true
     }
 }
@@ -186,6 +181,14 @@ impl MappedVolume {
                 o.fill(v);
             }
         }
+    }
+}
+
+/// 16-bit samples from their bytes, `from` their byte order.
+#[inline(always)]
+fn copy_u16(bytes: &[u8], out: &mut [u16], from: impl Fn([u8; 2]) -> u16) {
+    for (v, b) in out.iter_mut().zip(bytes.chunks_exact(2)) {
+        *v = from([b[0], b[1]]);
     }
 }
 
