@@ -675,11 +675,19 @@ fn edge_points_are_bit_identical_for_every_brick_shape_and_thread_count() {
     }
 }
 
+/// Held by the tests that switch `ctmesh::simd::force_portable` (a process-wide choice),
+/// so that one's AVX2 run is not another's baseline run.
+fn kernel_choice() -> std::sync::MutexGuard<'static, ()> {
+    static CHOICE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    CHOICE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[test]
 fn the_avx2_kernels_give_the_baseline_kernels_bits() {
     // ctmesh::simd compiles the hot kernels twice and picks AVX2 where the CPU has it; the
     // two must agree to the bit (no fused multiply-add, no reassociation), or the output
     // would depend on the machine.
+    let _choice = kernel_choice();
     let vol = scene();
     let dims = vol.dims();
     let floor = 30.0;
@@ -823,65 +831,43 @@ fn read(vol: &Vol, core: &Extent, pad: u64) -> (Extent, Vec<f32>) {
 fn sixteen_bit_samples_give_the_bits_of_the_same_values_as_f32() {
     // `ctmesh extract` hands Step 1 a u16 volume's own samples (half the bytes), converted
     // as they are read; the points, stats and survey must be those of the f32 path.
+    let _choice = kernel_choice();
     let vol = scene();
     let dims = vol.dims();
     let core = Extent::new([8, 6, 5], [21, 19, 17]);
     for (name, params) in option_sets(dims) {
-        let h = halo(&params)[0];
-        let (ext, s) = read(&vol, &core, h);
+        let (ext, s) = read(&vol, &core, halo(&params)[0]);
         let raw: Vec<u16> = s
             .iter()
             .map(|v| v.round().clamp(0.0, 65535.0) as u16)
             .collect();
         let as_f32: Vec<f32> = raw.iter().map(|&v| v as f32).collect();
-        assert!(raw.iter().any(|&v| v as f32 != s[0]), "{name}: a flat box");
         let mut scratch = EdgeScratch::default();
-        let f = detect(
-            Samples::F32(&as_f32),
-            &ext,
-            &core,
-            &params,
-            5.0,
-            &mut scratch,
-        )
-        .unwrap();
-        let u = detect(Samples::U16(&raw), &ext, &core, &params, 5.0, &mut scratch).unwrap();
-        assert!(f.points.len() > 100, "{name}: too few points to test");
+        let mut points = |samples: Samples| {
+            let e = detect(samples, &ext, &core, &params, 5.0, &mut scratch).unwrap();
+            (e.points.iter().map(bits).collect::<Vec<_>>(), e.stats)
+        };
+        let f = points(Samples::F32(&as_f32));
+        assert!(f.0.len() > 100, "{name}: too few points to test");
         assert!(
-            u.points.iter().map(bits).eq(f.points.iter().map(bits)),
-            "{name}: u16 samples give other points than their f32 values"
+            points(Samples::U16(&raw)) == f,
+            "{name}: u16 samples give other points (or stats) than their f32 values"
         );
-        assert_eq!(u.stats, f.stats, "{name}");
-        let sf = survey(Samples::F32(&as_f32), &ext, &core, &params, &mut scratch).unwrap();
-        let su = survey(Samples::U16(&raw), &ext, &core, &params, &mut scratch).unwrap();
-        assert!(!sf.blur.is_empty(), "{name}: no blur samples to compare");
-        assert_eq!(su, sf, "{name}: the survey differs");
         // The baseline kernels (no AVX2) read u16 to the same bits.
         ctmesh::simd::force_portable(true);
-        let b = detect(Samples::U16(&raw), &ext, &core, &params, 5.0, &mut scratch).unwrap();
+        let baseline = points(Samples::U16(&raw));
         ctmesh::simd::force_portable(false);
-        assert!(
-            b.points.iter().map(bits).eq(f.points.iter().map(bits)),
-            "{name}: the baseline u16 kernels differ"
-        );
-        // And the two are not trivially equal: other values give other points.
+        assert!(baseline == f, "{name}: the baseline u16 kernels differ");
+        // And the comparison can fail: other values give other points.
         let shifted: Vec<u16> = raw
             .iter()
             .map(|&v| v.saturating_add((v % 3) * 40))
             .collect();
-        let o = detect(
-            Samples::U16(&shifted),
-            &ext,
-            &core,
-            &params,
-            5.0,
-            &mut scratch,
-        )
-        .unwrap();
-        assert!(
-            !o.points.iter().map(bits).eq(f.points.iter().map(bits)),
-            "{name}"
-        );
+        assert!(points(Samples::U16(&shifted)).0 != f.0, "{name}");
+        let sf = survey(Samples::F32(&as_f32), &ext, &core, &params, &mut scratch).unwrap();
+        let su = survey(Samples::U16(&raw), &ext, &core, &params, &mut scratch).unwrap();
+        assert!(!sf.blur.is_empty(), "{name}: no blur samples to compare");
+        assert_eq!(su, sf, "{name}: the survey differs");
     }
 }
 

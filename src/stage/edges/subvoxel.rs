@@ -462,19 +462,21 @@ mod tests {
         }
     }
 
-    #[test]
-    fn four_lane_interpolation_equals_the_scalar_one_to_the_bit() {
-        use crate::grid::Extent;
-        let ext = Extent::new([-2, -2, -2], [9, 7, 3]);
+    /// Three components of hashed values in `[−8, 8]` over `ext`: no structure an
+    /// interpolation could be right on by accident.
+    fn hashed_gradient(ext: &crate::grid::Extent) -> [Vec<f32>; 3] {
         let h = |p: [i64; 3], k: u64| {
             let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
             ((x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15 + k) >> 40) as f32 / 1e3 - 8.0
         };
-        let (gx, gy, gz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
-            ext.points().map(|p| h(p, 1)).collect(),
-            ext.points().map(|p| h(p, 2)).collect(),
-            ext.points().map(|p| h(p, 3)).collect(),
-        );
+        [1, 2, 3].map(|k| ext.points().map(|p| h(p, k)).collect())
+    }
+
+    #[test]
+    fn four_lane_interpolation_equals_the_scalar_one_to_the_bit() {
+        use crate::grid::Extent;
+        let ext = Extent::new([-2, -2, -2], [9, 7, 3]);
+        let [gx, gy, gz] = hashed_gradient(&ext);
         let plane = |q: i64| -> [usize; 5] {
             std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2]) + q as usize)
         };
@@ -513,15 +515,7 @@ mod tests {
     fn catmull_rom_on_a_face_gives_the_full_stencils_values() {
         use crate::grid::Extent;
         let ext = Extent::new([-3, -3, -3], [4, 4, 4]);
-        let h = |p: [i64; 3], k: u64| {
-            let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
-            ((x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15 + k) >> 40) as f32 / 1e3 - 8.0
-        };
-        let (gx, gy, gz): (Vec<f32>, Vec<f32>, Vec<f32>) = (
-            ext.points().map(|p| h(p, 1)).collect(),
-            ext.points().map(|p| h(p, 2)).collect(),
-            ext.points().map(|p| h(p, 3)).collect(),
-        );
+        let [gx, gy, gz] = hashed_gradient(&ext);
         let g = Around {
             gx: &gx,
             gy: &gy,
@@ -529,7 +523,6 @@ mod tests {
             plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
             sy: ext.strides()[1],
         };
-        let mut checked = 0;
         for k in 0..3 {
             for side in [-1.0, 1.0] {
                 for (a, b) in [(0.3, -0.7), (-1.0, 0.45), (0.0, -0.0), (0.999, 1.0)] {
@@ -545,13 +538,9 @@ mod tests {
                     let full = interpolate_gradient_cubic(&g, d);
                     let face = interpolate_gradient_cubic_face(&g, k, d);
                     assert_eq!(face, full, "face {k} at {d:?}");
-                    // On the face, not at a node: the value is not just a grid value.
-                    assert!(full.iter().all(|v| v.is_finite()));
-                    checked += 1;
                 }
             }
         }
-        assert_eq!(checked, 24);
         // Off the face the two differ: the face form does not read the other planes.
         let d = [0.3, -0.7, 0.9];
         assert_ne!(
