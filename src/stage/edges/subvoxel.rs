@@ -443,13 +443,7 @@ mod tests {
             gy.push(v[1] as f32);
             gz.push(v[2] as f32);
         }
-        let g = Around {
-            gx: &gx,
-            gy: &gy,
-            gz: &gz,
-            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
-            sy: ext.strides()[1],
-        };
+        let g = around_origin(&ext, [&gx, &gy, &gz]);
         for d in [[0.3, -0.7, 0.9], [-1.0, 0.5, 0.0], [0.99, 0.99, -0.99]] {
             let got = interpolate_gradient_cubic(&g, d);
             let want = f(d);
@@ -459,6 +453,17 @@ mod tests {
                     "{d:?}: {got:?} vs {want:?}"
                 );
             }
+        }
+    }
+
+    /// The gradient `g` laid out over `ext` around its voxel `(0, 0, 0)`.
+    fn around_origin<'a>(ext: &crate::grid::Extent, g: [&'a [f32]; 3]) -> Around<'a> {
+        Around {
+            gx: g[0],
+            gy: g[1],
+            gz: g[2],
+            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
+            sy: ext.strides()[1],
         }
     }
 
@@ -516,13 +521,7 @@ mod tests {
         use crate::grid::Extent;
         let ext = Extent::new([-3, -3, -3], [4, 4, 4]);
         let [gx, gy, gz] = hashed_gradient(&ext);
-        let g = Around {
-            gx: &gx,
-            gy: &gy,
-            gz: &gz,
-            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
-            sy: ext.strides()[1],
-        };
+        let g = around_origin(&ext, [&gx, &gy, &gz]);
         for k in 0..3 {
             for side in [-1.0, 1.0] {
                 for (a, b) in [(0.3, -0.7), (-1.0, 0.45), (0.0, -0.0), (0.999, 1.0)] {
@@ -567,13 +566,7 @@ mod tests {
             gy.push(v[1] as f32);
             gz.push(v[2] as f32);
         }
-        let g = Around {
-            gx: &gx,
-            gy: &gy,
-            gz: &gz,
-            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
-            sy: ext.strides()[1],
-        };
+        let g = around_origin(&ext, [&gx, &gy, &gz]);
         for d in [
             [0.3, -0.7, 0.9],
             [-1.0, 0.5, 0.0],
