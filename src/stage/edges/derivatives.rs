@@ -429,6 +429,13 @@ impl Around<'_> {
         [self.gx[o] as f64, self.gy[o] as f64, self.gz[o] as f64]
     }
 
+    /// `g` at the voxel of in-plane offset `q` of the plane this is around.
+    #[inline]
+    pub fn at_from(&self, q: u32) -> [f64; 3] {
+        let o = self.offset_from(q, [0, 0, 0]);
+        [self.gx[o] as f64, self.gy[o] as f64, self.gz[o] as f64]
+    }
+
     /// `|g(v + d)|`.
     #[inline]
     pub fn norm(&self, d: [isize; 3]) -> f64 {

@@ -25,9 +25,10 @@
 //!    core grown by two voxels (the reach of Catmull-Rom and of the blur profile), held in a
 //!    ring of five planes ([`derivatives::GradientRing`]), and the core voxels of each plane
 //!    with `|g| > floor` — the only per-voxel work;
-//! 3. as soon as the plane above is computed, non-maximum suppression at those voxels:
-//!    `u± = v ± t·e(v)`, `t = d/max|e_i|`, the gradient *vectors* trilinearly interpolated at
-//!    `u±`, then their norms (four voxels at a time, lane by lane);
+//! 3. as soon as the plane above is computed, non-maximum suppression at those voxels
+//!    ([`suppression`]): `u± = v ± t·e(v)`, `t = d/max|e_i|`, the gradient *vectors*
+//!    trilinearly interpolated at `u±` (bilinearly on the faces `u±` lie on), then their
+//!    squared norms, in f32, eight voxels at a time;
 //! 4. optionally ([`Prune`]) the local components the hysteresis would drop are dropped;
 //! 5. at the remaining maxima only, the ring swept again up through the brick: the sub-voxel
 //!    point ([`Subvoxel`]), the normal ([`Normals`]), the blur estimate
@@ -42,8 +43,9 @@
 //! brick (computed on first use), so its cost follows the number of maxima.
 //!
 //! The hottest kernels (the gradient rows and the candidates of step 2, the suppression of
-//! step 3, the Catmull-Rom norms of step 5) are compiled for AVX2 as well and chosen at run
-//! time ([`crate::simd`]): the same IEEE operations, so the same bits on every machine.
+//! step 3 with AVX2 gathers, the Catmull-Rom norms of step 5) are compiled for AVX2 as well
+//! and chosen at run time ([`crate::simd`]): the same IEEE operations, so the same bits on
+//! every machine.
 //!
 //! Everything a core voxel's result depends on is computed from the samples within [`halo`]
 //! of it by the same arithmetic in every brick: results are bit-identical whatever the brick
@@ -54,6 +56,7 @@ pub mod derivatives;
 pub mod sigma;
 pub mod smooth;
 pub mod subvoxel;
+pub mod suppression;
 
 use crate::grid::{Extent, global_index};
 pub use crate::volume::Samples;
@@ -65,8 +68,7 @@ pub use sigma::{
     estimate_blur, estimate_sigma, estimation_floors, field_sigma, noise_low, thresholds,
 };
 use subvoxel::{
-    cells, gaussian_offset, interpolate_gradient, interpolate_gradient_cubic,
-    interpolate_gradient4, parabola_offset, zero_crossing,
+    cells, gaussian_offset, interpolate_gradient_cubic, parabola_offset, zero_crossing,
 };
 
 /// Errors of Step 1. The parameter errors name the flag at fault.
@@ -352,7 +354,7 @@ struct Maximum {
     /// Voxel (global coordinates) and its global index.
     v: [i64; 3],
     index: u64,
-    /// `|g(v)|`, `|g(u−)|`, `|g(u+)|` (trilinear).
+    /// `|g(v)|`; `|g(u−)|`, `|g(u+)|` (trilinear, from the suppression's f32 squares).
     m: f64,
     a: f64,
     c: f64,
@@ -379,14 +381,6 @@ impl PhiCache<'_> {
     }
 }
 
-/// The non-maximum suppression's test, `|g(v)| > |g(u+)|` and `|g(v)| > |g(u−)|`, in the
-/// order [`Ctx::maximum`] makes it: rejected if `m ≤ c`, else kept if `m > a` (so that a NaN
-/// `c` is no reason to reject there either).
-#[inline]
-fn is_maximum(m: f64, a: f64, c: f64) -> bool {
-    if m <= c { false } else { m > a }
-}
-
 /// splitmix64: decorrelates neighbouring global indices for the blur sample.
 #[inline]
 fn mix(mut x: u64) -> u64 {
@@ -399,26 +393,6 @@ fn mix(mut x: u64) -> u64 {
 #[inline(always)]
 fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
-}
-
-/// `|v|` per lane of four vectors (`v[axis][lane]`), as [`norm`].
-#[inline(always)]
-fn norm4(v: &[[f64; 4]; 3]) -> [f64; 4] {
-    let mut out = [0.0; 4];
-    for (l, o) in out.iter_mut().enumerate() {
-        *o = norm([v[0][l], v[1][l], v[2][l]]);
-    }
-    out
-}
-
-/// `−v` per lane.
-#[inline(always)]
-fn negated(v: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
-    let mut out = *v;
-    for x in out.iter_mut().flatten() {
-        *x = -*x;
-    }
-    out
 }
 
 #[inline]
@@ -493,42 +467,6 @@ fn cubic_on(g: &Around, line: &Line, delta: [f64; 3]) -> [f64; 3] {
     match line.face {
         Some(k) => subvoxel::interpolate_gradient_cubic_face(g, k, delta),
         None => interpolate_gradient_cubic(g, delta),
-    }
-}
-
-/// [`line_parts`]' `|g|` and `t·dir` at four voxels of one plane (`q`, offsets in the
-/// plane whose origin `g` is around), lane by lane.
-#[inline(always)]
-#[allow(clippy::needless_range_loop)]
-fn lines4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> ([f64; 4], [[f64; 4]; 3]) {
-    // The loads first, then the arithmetic: that is what the compiler runs side by side.
-    let mut gv = [[0.0f64; 3]; 4];
-    for l in 0..4 {
-        let o = g.offset_from(q[l], [0, 0, 0]);
-        gv[l] = [g.gx[o] as f64, g.gy[o] as f64, g.gz[o] as f64];
-    }
-    let mut m = [0.0f64; 4];
-    let mut delta = [[0.0f64; 4]; 3];
-    for l in 0..4 {
-        let (ml, _, _, _, dl) = line_parts(gv[l], d, s);
-        m[l] = ml;
-        for i in 0..3 {
-            delta[i][l] = dl[i];
-        }
-    }
-    (m, delta)
-}
-
-crate::simd::kernel! {
-    /// The non-maximum suppression's `(|g(v)|, |g(u−)|, |g(u+)|)` at four voxels
-    /// ([`Ctx::suppression4`]; `d` the smallest spacing, `s` the inverse spacings).
-    fn suppression4(g: &Around, q: [u32; 4], d: f64, s: [f64; 3]) -> ([f64; 4], [f64; 4], [f64; 4]) {
-        let (m, delta) = lines4(g, q, d, s);
-        let (c, a) = (
-            interpolate_gradient4(g, q, &delta),
-            interpolate_gradient4(g, q, &negated(&delta)),
-        );
-        (m, norm4(&a), norm4(&c))
     }
 }
 
@@ -649,6 +587,8 @@ struct Ctx<'a, T> {
     inv_spacing: [f64; 3],
     /// The axes whose spacing is `d`.
     unit: [bool; 3],
+    /// `d / s_i`, for the suppression ([`suppression::scales`]).
+    scales: [f32; 3],
     needs_phi: bool,
 }
 
@@ -657,29 +597,6 @@ impl<T: Sample> Ctx<'_, T> {
     #[inline]
     fn line(&self, g: [f64; 3]) -> Line {
         gradient_line(g, self.d, self.inv_spacing, self.unit)
-    }
-
-    /// The non-maximum suppression at a voxel: `(|g(v)|, |g(u−)|, |g(u+)|)` if it is an
-    /// edge-voxel.
-    #[inline]
-    fn maximum(&self, g: &Around) -> Option<(f64, f64, f64)> {
-        let (m, _, _, _, delta) = line_parts(g.at([0, 0, 0]), self.d, self.inv_spacing);
-        let c = norm(interpolate_gradient(g, delta));
-        if m <= c {
-            // Not a maximum whatever a is: no need to interpolate it.
-            return None;
-        }
-        let a = norm(interpolate_gradient(g, [-delta[0], -delta[1], -delta[2]]));
-        is_maximum(m, a, c).then_some((m, a, c))
-    }
-
-    /// [`Ctx::maximum`] at four voxels at once, lane by lane (see
-    /// [`subvoxel::interpolate_gradient4`]): `(|g(v)|, |g(u−)|, |g(u+)|)` per lane, the same
-    /// to the bit; lane `l` is an edge-voxel if `!(m <= c) && m > a`, the test `maximum`
-    /// makes.
-    #[inline]
-    fn suppression4(&self, g: &Around, q: [u32; 4]) -> ([f64; 4], [f64; 4], [f64; 4]) {
-        suppression4(g, q, self.d, self.inv_spacing)
     }
 
     /// The gradient line and `|g(u−)|, |g(u+)|` by Catmull-Rom at four voxels of one plane
@@ -957,6 +874,7 @@ fn sweep<T: Sample>(
         d: params.d(),
         inv_spacing: params.spacing.map(|s| 1.0 / s),
         unit: params.spacing.map(|s| s == params.d()),
+        scales: suppression::scales(params.spacing),
         needs_phi,
     };
     let half = ctx.steps.half.map(|h| h as f32);
@@ -1001,32 +919,34 @@ fn sweep<T: Sample>(
                     .candidates
                     .retain(|c| ctx.sampled(global_index(params.dims, [c.x, c.y, zn])));
             }
-            let mut push = |c: &Candidate, (m, a, cc): (f64, f64, f64)| {
+            let origin = ring.around(&planes, 0);
+            let mut push = |c: &Candidate, [_, a2, c2]: suppression::Magnitudes| {
                 let v = [c.x, c.y, zn];
                 scratch.maxima.push(Maximum {
                     q: c.q,
                     v,
                     index: global_index(params.dims, v),
-                    m,
-                    a,
-                    c: cc,
+                    m: norm(origin.at_from(c.q)),
+                    a: (a2 as f64).sqrt(),
+                    c: (c2 as f64).sqrt(),
                 });
             };
-            // Four candidates at a time: their long chains of roots, divisions and
-            // interpolations then overlap.
-            let origin = ring.around(&planes, 0);
-            let mut quads = scratch.candidates.chunks_exact(4);
-            for q in &mut quads {
-                let (m, a, cc) = ctx.suppression4(&origin, [q[0].q, q[1].q, q[2].q, q[3].q]);
-                for l in 0..4 {
-                    if is_maximum(m[l], a[l], cc[l]) {
-                        push(&q[l], (m[l], a[l], cc[l]));
+            // Eight candidates at a time (AVX2 gathers where the CPU has them).
+            let mut groups = scratch.candidates.chunks_exact(8);
+            for grp in &mut groups {
+                let q: [u32; 8] = std::array::from_fn(|l| grp[l].q);
+                let [m2, a2, c2] = suppression::magnitudes8(&origin, &q, ctx.scales);
+                for (l, c) in grp.iter().enumerate() {
+                    let mags = [m2[l], a2[l], c2[l]];
+                    if suppression::is_maximum(mags) {
+                        push(c, mags);
                     }
                 }
             }
-            for c in quads.remainder() {
-                if let Some(mac) = ctx.maximum(&ring.around(&planes, c.q)) {
-                    push(c, mac);
+            for c in groups.remainder() {
+                let mags = suppression::magnitudes(&origin, c.q, ctx.scales);
+                if suppression::is_maximum(mags) {
+                    push(c, mags);
                 }
             }
         }

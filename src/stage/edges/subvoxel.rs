@@ -80,73 +80,6 @@ fn trilinear_in(arr: &[f32], p0: usize, p1: usize, sy: usize, f: [f64; 3]) -> f6
     trilinear(&c, f)
 }
 
-/// [`interpolate_gradient`] at four voxels of one plane at once: `g` the gradient around
-/// the plane's origin (in-plane offset 0), `q[l]` the voxels' in-plane offsets,
-/// `delta[axis][l]` their displacements. Written lane by lane so that the four run side
-/// by side in vector registers (see [`crate::simd`]): each lane's arithmetic is exactly
-/// that of [`interpolate_gradient`], so are its results, to the bit.
-// Lanes are indexed in step across several arrays on purpose: that is what lets them
-// run side by side.
-#[allow(clippy::needless_range_loop)]
-#[inline(always)]
-pub fn interpolate_gradient4(g: &Around, q: [u32; 4], delta: &[[f64; 4]; 3]) -> [[f64; 4]; 3] {
-    let mut f = [[0.0f64; 4]; 3];
-    let mut p0 = [0usize; 4];
-    let mut p1 = [0usize; 4];
-    for l in 0..4 {
-        let (b, fl) = cells([delta[0][l], delta[1][l], delta[2][l]]);
-        for i in 0..3 {
-            f[i][l] = fl[i];
-        }
-        p0[l] = g.offset_from(q[l], b);
-        p1[l] = g.offset_from(q[l], [b[0], b[1], b[2] + 1]);
-    }
-    [
-        trilinear4(g.gx, &p0, &p1, g.sy, &f),
-        trilinear4(g.gy, &p0, &p1, g.sy, &f),
-        trilinear4(g.gz, &p0, &p1, g.sy, &f),
-    ]
-}
-
-/// [`trilinear_in`] per lane.
-#[allow(clippy::needless_range_loop)]
-#[inline(always)]
-fn trilinear4(
-    a: &[f32],
-    p0: &[usize; 4],
-    p1: &[usize; 4],
-    sy: usize,
-    f: &[[f64; 4]; 3],
-) -> [f64; 4] {
-    let mut c = [[0.0f64; 4]; 8];
-    for l in 0..4 {
-        let (r0, r1) = (&a[p0[l]..p0[l] + sy + 2], &a[p1[l]..p1[l] + sy + 2]);
-        c[0][l] = r0[0] as f64;
-        c[1][l] = r0[1] as f64;
-        c[2][l] = r0[sy] as f64;
-        c[3][l] = r0[sy + 1] as f64;
-        c[4][l] = r1[0] as f64;
-        c[5][l] = r1[1] as f64;
-        c[6][l] = r1[sy] as f64;
-        c[7][l] = r1[sy + 1] as f64;
-    }
-    let mut out = [0.0f64; 4];
-    for l in 0..4 {
-        let y0 = lerp(
-            lerp(c[0][l], c[1][l], f[0][l]),
-            lerp(c[2][l], c[3][l], f[0][l]),
-            f[1][l],
-        );
-        let y1 = lerp(
-            lerp(c[4][l], c[5][l], f[0][l]),
-            lerp(c[6][l], c[7][l], f[0][l]),
-            f[1][l],
-        );
-        out[l] = lerp(y0, y1, f[2][l]);
-    }
-    out
-}
-
 /// Index into a 3×3×3 block (offsets −1..=1, x fastest) of the corner `d` of a cell.
 #[inline]
 fn block_index(d: [isize; 3]) -> usize {
@@ -475,45 +408,6 @@ mod tests {
             ((x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15 + k) >> 40) as f32 / 1e3 - 8.0
         };
         [1, 2, 3].map(|k| ext.points().map(|p| h(p, k)).collect())
-    }
-
-    #[test]
-    fn four_lane_interpolation_equals_the_scalar_one_to_the_bit() {
-        use crate::grid::Extent;
-        let ext = Extent::new([-2, -2, -2], [9, 7, 3]);
-        let [gx, gy, gz] = hashed_gradient(&ext);
-        let plane = |q: i64| -> [usize; 5] {
-            std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2]) + q as usize)
-        };
-        let around = |q: i64| Around {
-            gx: &gx,
-            gy: &gy,
-            gz: &gz,
-            plane: plane(q),
-            sy: ext.strides()[1],
-        };
-        let origin = around(0);
-        let deltas = [
-            [0.3, -0.7, 0.9],
-            [-1.0, 0.5, -0.0],
-            [1.0, -0.25, 0.0],
-            [-0.999, 0.001, -1.0],
-        ];
-        // Four voxels of the plane z = 0 (rows of 11), two from every face of the box:
-        // (2, 1), (6, 2), (5, 4), (3, 3).
-        let q = [2u32 + 11, 6 + 22, 5 + 44, 3 + 33];
-        for shift in 0..4 {
-            let d: [[f64; 4]; 3] =
-                std::array::from_fn(|i| std::array::from_fn(|l| deltas[(l + shift) % 4][i]));
-            let got = interpolate_gradient4(&origin, q, &d);
-            for l in 0..4 {
-                let dl = [d[0][l], d[1][l], d[2][l]];
-                let want = interpolate_gradient(&around(q[l] as i64), dl);
-                for i in 0..3 {
-                    assert_eq!(got[i][l].to_bits(), want[i].to_bits(), "lane {l} axis {i}");
-                }
-            }
-        }
     }
 
     #[test]
