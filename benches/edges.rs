@@ -18,8 +18,9 @@ use std::time::Duration;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use ctmesh::grid::{BrickGrid, Extent};
 use ctmesh::stage::edges::{
-    BLUR_EVERY, BlurSample, EdgeParams, EdgeScratch, EdgeStats, GradientHistogram, Prune, Subvoxel,
-    Thresholds, detect, estimate_blur, estimation_floors, halo, noise_low, survey, thresholds,
+    BLUR_EVERY, BlurProfile, EdgeParams, EdgeScratch, EdgeStats, GradientHistogram, Prune,
+    Subvoxel, Thresholds, detect, estimate_blur_from, estimation_floors, halo, noise_low, survey,
+    thresholds,
 };
 use ctmesh::volume::Samples;
 use rayon::prelude::*;
@@ -142,7 +143,7 @@ fn survey_pass(
     data: &Bricks,
     params: &EdgeParams,
     scratch: &mut EdgeScratch,
-) -> (Vec<BlurSample>, GradientHistogram, EdgeStats) {
+) -> (Vec<BlurProfile>, GradientHistogram, EdgeStats) {
     let mut blur = Vec::new();
     let mut hist = GradientHistogram::default();
     let mut st = EdgeStats::default();
@@ -201,8 +202,9 @@ fn bench(c: &mut Criterion) {
         let t0 = common::cpu_seconds();
         let (blur, hist, sst) = survey_pass(&data, &estimation, &mut scratch);
         let t_survey = common::cpu_seconds() - t0;
-        let est = estimate_blur(&blur, &MATERIALS, [1.0; 3])
+        let est = estimate_blur_from(&blur, &MATERIALS, [1.0; 3])
             .expect("materials")
+            .0
             .expect("blur");
         let rule = Thresholds::Blur { sigma: est.sigma };
         let (t_high, t_low) = thresholds(&MATERIALS, [1.0; 3], rule).expect("thresholds");

@@ -8,7 +8,7 @@ use ctmesh::pipeline::{BrickData, Driver, Progress, SampleForm};
 use ctmesh::stage::edges::sigma::{BOX_VARIANCE, MAX_SIGMA_VOXELS};
 use ctmesh::stage::edges::{
     BrickEdges, EdgeError, EdgeParams, EdgePoint, EdgeScratch, EdgeStats, GradientHistogram,
-    Normals, Prune, Subvoxel, Thresholds, detect, detect_labelled, estimate_blur,
+    Normals, Prune, Subvoxel, Thresholds, detect, detect_labelled, estimate_blur_from,
     estimation_floors, halo, noise_low, survey, thresholds,
 };
 use ctmesh::stage::hysteresis::{keep, local_components, resolve};
@@ -287,8 +287,9 @@ fn step1_with(
     let (rule, sigma) = match rule {
         Some(r) => (r, f64::NAN),
         None => {
-            let e = estimate_blur(&samples, &m, spacing)
+            let e = estimate_blur_from(&samples, &m, spacing)
                 .unwrap()
+                .0
                 .expect("no blur estimate");
             (Thresholds::Blur { sigma: e.sigma }, e.sigma)
         }
@@ -775,7 +776,12 @@ fn survey_samples_are_detects_for_every_brick_shape_and_its_histogram_sees_the_n
         let mut hist = GradientHistogram::default();
         for (s, k, v) in brick_samples(&vol, &grid) {
             let sv = survey(Samples::F32(&v), &s, &k, &params, &mut scratch).unwrap();
-            got.extend(sv.blur.iter().map(sample_bits));
+            got.extend(
+                sv.blur
+                    .iter()
+                    .filter_map(|b| b.sample([1.0; 3]))
+                    .map(|b| sample_bits(&b)),
+            );
             hist.merge(&sv.histogram);
         }
         got.sort();

@@ -229,13 +229,13 @@ fn json_progress_lines_parse_and_every_stage_reaches_its_total() {
     assert_eq!(last["edges"].1, 3 * 3 * 3, "40×36×34 in 16³ bricks");
 }
 
-/// The survey looks at one 16-plane slab in four first (`extract::SURVEY_EVERY`); a part
-/// that lies wholly in the slabs it leaves out must be found by the survey of the rest,
-/// with the blur estimated as well as from every plane.
+/// The survey looks at one 16-plane slab in eight first, then at those halfway between
+/// (`extract::SURVEY_EVERY`); a part that lies wholly in the slabs they leave out must be
+/// found by the survey of the rest, with the blur estimated as well as from every plane.
 #[test]
 fn a_part_the_first_survey_misses_is_found_by_the_second() {
-    // Radius 15 about z ≈ 99.5: planes 84–115, in slabs 5–7; the first survey reads
-    // slabs 0, 4 and 8 (planes 0–15, 64–79, 128–143).
+    // Radius 15 about z ≈ 99.5: planes 84–115, in slabs 5–7; the first rounds read slabs
+    // 0 and 8, then 4 and 12 (planes 0–15, 128–143, 64–79, 192–199).
     let case = phantom("sphere", Some([48, 48, 200]), Some(1.2), None);
     let mut args: Vec<String> = vec!["extract".into(), case.volume.display().to_string()];
     args.extend(case.flags.iter().cloned());
@@ -258,7 +258,10 @@ fn a_part_the_first_survey_misses_is_found_by_the_second() {
             .iter()
             .any(|v| v["stage"] == stage && v["done"] == v["total"])
     };
-    assert!(done("survey") && done("survey-rest"), "{err}");
+    assert!(
+        done("survey") && done("survey-more") && done("survey-rest"),
+        "{err}"
+    );
     let msg = lines
         .iter()
         .filter_map(|v| v["message"].as_str())

@@ -28,7 +28,7 @@ use crate::stage::cut;
 use crate::stage::edges::EdgePoint;
 use crate::stage::edges::sigma::GradientHistogram;
 use crate::stage::edges::{
-    self, BlurSample, BrickEdges, EdgeParams, EdgeScratch, Prune, Thresholds,
+    self, BlurProfile, BrickEdges, EdgeParams, EdgeScratch, Prune, Thresholds,
 };
 use crate::stage::energy::{self, DataBlur, DataTerm, EnergyParams};
 use crate::stage::hysteresis;
@@ -189,12 +189,16 @@ pub struct Step1 {
     pub seconds: [f64; 3],
 }
 
-/// A survey of one slab of [`edges::SURVEY_SLAB`] planes in this many comes first; the
-/// other slabs are surveyed only when it found fewer than [`SURVEY_MIN_PROFILES`] usable
-/// edge profiles for the blur estimate. The median `|g|` (the noise) and the blur are steady on
-/// a quarter of a large volume; a small part in slabs the first survey left out is found by
-/// the second.
-pub const SURVEY_EVERY: u64 = 4;
+/// The survey reads slabs of [`edges::SURVEY_SLAB`] planes in rounds, each only if the
+/// rounds before found fewer than [`SURVEY_MIN_PROFILES`] usable edge profiles for the blur
+/// estimate: one slab in this many, away from the volume's ends (index `≡ SURVEY_EVERY/2`:
+/// `"survey"`), then the slabs halfway between those (`"survey-more"`, the first of them
+/// slab 0), then all the others (`"survey-rest"`); a round with no slab is skipped (and the
+/// first that has some is `"survey"`). The median `|g|` (the noise) and
+/// the blur are steady on an eighth of a large volume; a small part in slabs the first
+/// rounds left out is found by the last. Slabs are chosen by `z` alone, so what is surveyed
+/// does not depend on the bricks.
+pub const SURVEY_EVERY: u64 = 8;
 /// See [`SURVEY_EVERY`].
 pub const SURVEY_MIN_PROFILES: usize = 2000;
 
@@ -247,9 +251,9 @@ pub fn step1(
     let mut seconds = [0.0; 3];
     let clock = std::time::Instant::now();
 
-    // Phase 1a, the survey: blur samples and the |g| histogram, before any threshold is
-    // known. Its bricks are one slab of SURVEY_SLAB planes high; those of one slab in
-    // SURVEY_EVERY go first, the others only if that found too few profiles.
+    // Phase 1a, the survey: blur profiles and the |g| histogram, before any threshold is
+    // known. Its bricks are one slab of SURVEY_SLAB planes high, read in the rounds of
+    // SURVEY_EVERY while they find too few profiles.
     let grid = BrickGrid::new(info.dims, cfg.run.brick, edges::halo(&params));
     let slabs = BrickGrid::new(
         info.dims,
@@ -260,22 +264,58 @@ pub fn step1(
         ],
         edges::halo(&params),
     );
-    let (first, others): (Vec<Brick>, Vec<Brick>) = slabs
-        .bricks()
-        .partition(|b| b.coord[2].is_multiple_of(SURVEY_EVERY));
-    let mut samples: Vec<BlurSample> = Vec::new();
+    let mut rounds: [Vec<Brick>; 3] = Default::default();
+    for b in slabs.bricks() {
+        let z = b.coord[2];
+        // Away from the volume's ends first: the halves, then the multiples.
+        let r = if z % SURVEY_EVERY == SURVEY_EVERY / 2 {
+            0
+        } else if z.is_multiple_of(SURVEY_EVERY / 2) {
+            1
+        } else {
+            2
+        };
+        rounds[r].push(b);
+    }
+    let mut samples: Vec<BlurProfile> = Vec::new();
     let mut gradients = GradientHistogram::default();
-    let estimate = |samples: &[BlurSample]| edges::estimate_blur(samples, &values, info.spacing);
-    for (stage, bricks) in [("survey", first), ("survey-rest", others)] {
-        if stage == "survey-rest" {
-            let enough = match estimate(&samples)? {
-                Some(e) => e.used >= SURVEY_MIN_PROFILES,
-                None => false,
+    // The profiles are inverted on the driver's pool, a share of them (`estimate_blur_from`).
+    let estimate = |samples: &[BlurProfile]| {
+        driver
+            .pool()
+            .install(|| edges::estimate_blur_from(samples, &values, info.spacing))
+    };
+    let needs_blur = cfg.psf.is_none() && !cfg.paper_thresholds;
+    // The estimate from the profiles surveyed so far (how many), once made.
+    let mut blur = None;
+    // The first round with slabs is the stage "survey" (a volume of fewer than five slabs
+    // has none halfway), the last "survey-rest".
+    let rounds: Vec<(usize, Vec<Brick>)> = rounds
+        .into_iter()
+        .enumerate()
+        .filter(|(_, b)| !b.is_empty())
+        .collect();
+    let mut surveyed = false;
+    for (k, (r, bricks)) in rounds.into_iter().enumerate() {
+        let stage = match (k, r) {
+            (0, _) => "survey",
+            (_, 2) => "survey-rest",
+            _ => "survey-more",
+        };
+        if surveyed {
+            if !needs_blur {
+                break;
+            }
+            let est = match blur {
+                Some((n, est)) if n == samples.len() => est,
+                _ => estimate(&samples)?,
             };
-            if enough || cfg.psf.is_some() || cfg.paper_thresholds || bricks.is_empty() {
+            blur = Some((samples.len(), est));
+            if est.0.is_some_and(|e| e.used >= SURVEY_MIN_PROFILES) {
                 break;
             }
         }
+        surveyed = true;
         driver.map_some_bricks_saved(
             stage,
             SampleForm::Native,
@@ -310,9 +350,17 @@ pub fn step1(
             sigma: edges::field_sigma(psf, cfg.smooth),
         }
     } else {
-        match estimate(&samples)? {
+        let (est, inverted) = match blur {
+            Some((n, est)) if n == samples.len() => est,
+            _ => estimate(&samples)?,
+        };
+        match est {
             Some(est) => {
-                report.sigma_source = format!("estimated from {} edge profiles", est.used);
+                report.sigma_source = format!(
+                    "estimated from {} edge profiles ({inverted} of {} inverted)",
+                    est.used,
+                    samples.len()
+                );
                 Thresholds::Blur { sigma: est.sigma }
             }
             None => {

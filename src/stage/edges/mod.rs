@@ -64,8 +64,9 @@ use derivatives::{
     Around, Candidate, Field, GradientRing, Sample, Scan, Steps, gradient4_at, phi_at,
 };
 pub use sigma::{
-    BlurEstimate, BlurSample, DataThresholds, GradientHistogram, Thresholds, data_thresholds,
-    estimate_blur, estimate_sigma, estimation_floors, field_sigma, noise_low, thresholds,
+    BlurEstimate, BlurProfile, BlurSample, DataThresholds, GradientHistogram, Thresholds,
+    data_thresholds, estimate_blur, estimate_blur_from, estimate_sigma, estimation_floors,
+    field_sigma, noise_low, thresholds,
 };
 use subvoxel::{
     cells, gaussian_offset, interpolate_gradient_cubic, parabola_offset, zero_crossing,
@@ -339,6 +340,8 @@ pub struct EdgeScratch {
     need: Vec<bool>,
     /// `φ` per grid point of the brick, NaN until computed.
     phi: Vec<f32>,
+    /// The survey's blur profiles.
+    profiles: Vec<BlurProfile>,
     /// The pruning's local hysteresis components, restricted to the points kept.
     components: Option<(
         crate::stage::hysteresis::LocalComponents,
@@ -542,9 +545,10 @@ pub fn detect_labelled(
 /// What the survey pass learns from one brick.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Survey {
-    /// Blur samples of the edge-voxels with `|g| > params.blur_floor` chosen by
-    /// `params.blur_every` (the same points, with the same values, as [`detect`] gives).
-    pub blur: Vec<BlurSample>,
+    /// Blur profiles of the edge-voxels with `|g| > params.blur_floor` chosen by
+    /// `params.blur_every` (the same points as [`detect`] gives blur samples at, with the
+    /// same values once inverted: [`BlurProfile::sample`]), for [`estimate_blur_from`].
+    pub blur: Vec<BlurProfile>,
     /// `|g|` of every core voxel, for
     /// the noise floor of `T_low` ([`sigma::noise_low`]).
     pub histogram: sigma::GradientHistogram,
@@ -562,6 +566,7 @@ pub fn survey(
     scratch: &mut EdgeScratch,
 ) -> Result<Survey, EdgeError> {
     let mut histogram = sigma::GradientHistogram::default();
+    scratch.profiles.clear();
     let e = run(
         samples,
         sample,
@@ -572,7 +577,7 @@ pub fn survey(
         Some(&mut histogram),
     )?;
     Ok(Survey {
-        blur: e.points.iter().filter_map(EdgePoint::blur_sample).collect(),
+        blur: std::mem::take(&mut scratch.profiles),
         histogram,
         stats: e.stats,
     })
@@ -622,9 +627,10 @@ impl<T: Sample> Ctx<'_, T> {
         }
     }
 
-    /// Steps 4a–4c at an edge-voxel: sub-voxel point, normal, blur estimate.
-    /// `cubic`: the gradient line and `|g(u−)|, |g(u+)|` by Catmull-Rom if the caller has
-    /// them already (see [`Ctx::cubic4`]).
+    /// Steps 4a–4c at an edge-voxel: sub-voxel point, normal, and for the points sampled
+    /// for the blur ([`Ctx::sampled`]) the blur profile, not inverted (the point's `sigma`
+    /// is NaN). `cubic`: the gradient line and `|g(u−)|, |g(u+)|` by Catmull-Rom if the
+    /// caller has them already (see [`Ctx::cubic4`]).
     fn point(
         &self,
         g: &Around,
@@ -632,7 +638,7 @@ impl<T: Sample> Ctx<'_, T> {
         cubic: Option<(Line, (f64, f64))>,
         phi: &mut PhiCache,
         stats: &mut EdgeStats,
-    ) -> EdgePoint {
+    ) -> (EdgePoint, Option<BlurProfile>) {
         let Maximum {
             v, index, m, a, c, ..
         } = *mx;
@@ -717,10 +723,10 @@ impl<T: Sample> Ctx<'_, T> {
 
         let p: [f64; 3] = std::array::from_fn(|i| v[i] as f64 + pd[i]);
 
-        // 4c. The blur estimate, for a sample of the points that could be strong: grid values
+        // 4c. The blur profile, for a sample of the points that could be strong: grid values
         // of |g| on the axis k closest to the normal, at v ± 2e_k while the profile's tails
         // there stand well above noise, else at v ± e_k (sigma.rs).
-        let mut sigma = f32::NAN;
+        let mut blur = None;
         if m > params.blur_floor as f64 && self.sampled(index) {
             let k = (0..3)
                 .max_by(|&x, &y| nv[x].abs().total_cmp(&nv[y].abs()).then(y.cmp(&x)))
@@ -739,18 +745,38 @@ impl<T: Sample> Ctx<'_, T> {
                 offset: -s_gauss.unwrap_or(s) * ne,
                 step: j * spacing[k] * nv[k],
             };
-            if let Some(sgm) = sigma::invert_profile(&profile, nv, spacing) {
-                sigma = (sgm / self.d) as f32;
-            }
+            blur = Some(BlurProfile {
+                index,
+                g: m as f32,
+                profile,
+                normal: nv,
+            });
         }
 
-        EdgePoint {
+        let point = EdgePoint {
             index,
             p,
             n: nv.map(|x| x as f32),
             g: m as f32,
-            sigma,
+            sigma: f32::NAN,
+        };
+        (point, blur)
+    }
+
+    /// [`Ctx::point`] for [`detect`]: the blur profile, if any, inverted into the point.
+    fn detected(
+        &self,
+        g: &Around,
+        mx: &Maximum,
+        cubic: Option<(Line, (f64, f64))>,
+        phi: &mut PhiCache,
+        stats: &mut EdgeStats,
+    ) -> EdgePoint {
+        let (mut p, blur) = self.point(g, mx, cubic, phi, stats);
+        if let Some(s) = blur.and_then(|b| b.sample(self.params.spacing)) {
+            p.sigma = s.sigma;
         }
+        p
     }
 }
 
@@ -959,7 +985,7 @@ fn sweep<T: Sample>(
                 .iter()
                 .take_while(|mx| mx.v[2] == z - 2)
             {
-                let p = ctx.point(
+                let (p, blur) = ctx.point(
                     &ring.around(&planes, mx.q),
                     mx,
                     None,
@@ -967,6 +993,7 @@ fn sweep<T: Sample>(
                     &mut out.stats,
                 );
                 out.points.push(p);
+                scratch.profiles.extend(blur);
                 done += 1;
             }
         }
@@ -1079,7 +1106,7 @@ fn sweep<T: Sample>(
         for quad in &mut quads {
             let cubic = ctx.cubic4(&origin, [0, 1, 2, 3].map(|l| quad[l].q));
             for (m, cu) in quad.iter().zip(cubic) {
-                let p = ctx.point(
+                let p = ctx.detected(
                     &ring.around(&planes, m.q),
                     m,
                     Some(cu),
@@ -1090,7 +1117,7 @@ fn sweep<T: Sample>(
             }
         }
         for m in quads.remainder() {
-            let p = ctx.point(
+            let p = ctx.detected(
                 &ring.around(&planes, m.q),
                 m,
                 None,

@@ -119,7 +119,7 @@ pub fn model_gradient(s: f64, n: [f64; 3], spacing: [f64; 3], sigma: f64) -> f64
 /// The measured profile of one edge-voxel: `curvature = ln(b²/(a·c))` of three samples of
 /// `|g|` at profile coordinates (physical, along the normal from the edge) `offset − step`,
 /// `offset`, `offset + step`: `v` and the two points `u± = v ± t·e` of the gradient line.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Profile {
     pub curvature: f64,
     pub offset: f64,
@@ -450,6 +450,72 @@ pub struct BlurSample {
     pub sigma: f32,
 }
 
+/// A point's blur profile, not yet inverted: the survey keeps these and inverts a share
+/// ([`estimate_blur_from`]), since an inversion costs microseconds and a few thousand make a
+/// steady median.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BlurProfile {
+    /// The point's global index, whose hash orders the profiles for [`estimate_blur_from`].
+    pub index: u64,
+    /// `|g|` at the point.
+    pub g: f32,
+    pub profile: Profile,
+    /// The unit normal, physical.
+    pub normal: [f64; 3],
+}
+
+impl BlurProfile {
+    /// The point's blur sample ([`invert_profile`], σ in voxels of the smallest spacing).
+    pub fn sample(&self, spacing: [f64; 3]) -> Option<BlurSample> {
+        let d = spacing.iter().copied().fold(f64::INFINITY, f64::min);
+        invert_profile(&self.profile, self.normal, spacing).map(|s| BlurSample {
+            g: self.g,
+            sigma: (s / d) as f32,
+        })
+    }
+}
+
+/// [`estimate_blur_from`] stops inverting profiles once its median uses this many.
+pub const BLUR_ENOUGH: usize = 4096;
+/// Profiles [`estimate_blur_from`] inverts at a time.
+pub const BLUR_CHUNK: usize = 8192;
+
+/// The blur from profiles ([`estimate_blur`]), inverting them [`BLUR_CHUNK`] at a time (on the
+/// caller's rayon pool) in the order of a hash of their global indices — a uniform share,
+/// the same whatever the bricks or threads — until the estimate uses [`BLUR_ENOUGH`] points
+/// or all are inverted. Also returns how many were inverted.
+pub fn estimate_blur_from(
+    profiles: &[BlurProfile],
+    materials: &[f64],
+    spacing: [f64; 3],
+) -> Result<(Option<BlurEstimate>, usize), EdgeError> {
+    use rayon::prelude::*;
+    let mut order: Vec<(u64, u64, usize)> = profiles
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (super::mix(p.index ^ ORDER_SALT), p.index, i))
+        .collect();
+    order.sort_unstable();
+    let mut samples: Vec<BlurSample> = Vec::new();
+    let (mut estimate, mut inverted) = (None, 0);
+    for chunk in order.chunks(BLUR_CHUNK) {
+        let got: Vec<Option<BlurSample>> = chunk
+            .par_iter()
+            .map(|&(_, _, i)| profiles[i].sample(spacing))
+            .collect();
+        inverted += chunk.len();
+        samples.extend(got.into_iter().flatten());
+        estimate = estimate_blur(&samples, materials, spacing)?;
+        if estimate.is_some_and(|e| e.used >= BLUR_ENOUGH) {
+            break;
+        }
+    }
+    Ok((estimate, inverted))
+}
+
+/// Decorrelates the inversion order from the sampling (which keeps `mix(index) ≡ 0 mod n`).
+const ORDER_SALT: u64 = 0x5851_F42D_4C95_7F2D;
+
 /// The blur found in the data.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BlurEstimate {
@@ -687,6 +753,58 @@ mod tests {
         assert!((e.sigma - 1.5).abs() < 0.01, "{e:?}");
         assert_eq!(e.used, 300);
         assert_eq!(estimate_blur(&[], &m, [1.0; 3]).unwrap(), None);
+    }
+
+    #[test]
+    fn blur_from_profiles_inverts_a_hashed_share_whatever_their_order() {
+        // Edge points of σ spread over 1.1–1.3 voxels (a plane at a range of offsets), |g|
+        // above every threshold: each is used.
+        let m = [0.0, 100.0];
+        let n = [0.6, 0.0, 0.8];
+        let profiles = |count: u64| -> Vec<BlurProfile> {
+            (0..count)
+                .map(|i| {
+                    let sigma = 1.1 + 0.2 * ((i * 7919) % 1000) as f64 / 1000.0;
+                    BlurProfile {
+                        index: i * 37 + 5,
+                        g: 1e4,
+                        profile: plane_profile(n, sigma, 0.3 * ((i % 5) as f64 - 2.0) / 2.0),
+                        normal: n,
+                    }
+                })
+                .collect()
+        };
+        let bits = |e: Option<BlurEstimate>| e.map(|e| (e.sigma.to_bits(), e.used));
+
+        // Fewer than BLUR_ENOUGH: all are inverted, the estimate is that of all samples.
+        let few = profiles(1000);
+        let samples: Vec<BlurSample> = few.iter().filter_map(|p| p.sample([1.0; 3])).collect();
+        assert_eq!(samples.len(), 1000);
+        let (e, inverted) = estimate_blur_from(&few, &m, [1.0; 3]).unwrap();
+        assert_eq!(inverted, 1000);
+        assert_eq!(
+            bits(e),
+            bits(estimate_blur(&samples, &m, [1.0; 3]).unwrap())
+        );
+
+        // Many: one chunk suffices; the share does not depend on the order the bricks
+        // delivered the profiles in, and its median is the whole set's within its spread.
+        let mut many = profiles(30_000);
+        let (e, inverted) = estimate_blur_from(&many, &m, [1.0; 3]).unwrap();
+        assert_eq!(inverted, BLUR_CHUNK);
+        assert_eq!(e.unwrap().used, BLUR_CHUNK);
+        many.reverse();
+        many.rotate_left(12_345);
+        let (again, _) = estimate_blur_from(&many, &m, [1.0; 3]).unwrap();
+        assert_eq!(bits(again), bits(e));
+        let all: Vec<BlurSample> = many.iter().filter_map(|p| p.sample([1.0; 3])).collect();
+        let whole = estimate_blur(&all, &m, [1.0; 3]).unwrap().unwrap();
+        assert!(
+            (e.unwrap().sigma - whole.sigma).abs() < 0.005,
+            "share {e:?}, whole {whole:?}"
+        );
+        assert!((whole.sigma - 1.2).abs() < 0.01, "{whole:?}");
+        assert_eq!(estimate_blur_from(&[], &m, [1.0; 3]).unwrap(), (None, 0));
     }
 
     #[test]
