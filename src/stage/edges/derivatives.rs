@@ -145,12 +145,13 @@ pub struct Scan<'a> {
     pub hist: Option<&'a mut super::sigma::GradientHistogram>,
 }
 
-/// A core voxel with `|g|` above the floor: its `x, y` (global) and its offset within a
-/// plane of the ring.
+/// A core voxel with `|g|` above the floor: its `x, y` counted from the ring region's first
+/// voxel and its offset within a plane of the ring (12 bytes: a noisy scan has tens of
+/// millions).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Candidate {
-    pub x: i64,
-    pub y: i64,
+    pub x: u32,
+    pub y: u32,
     pub q: u32,
 }
 
@@ -273,8 +274,8 @@ impl GradientRing {
             candidates_row(
                 m2,
                 s.floor2,
-                region.min[0] + cx0 as i64,
-                y,
+                cx0 as u32,
+                row as u32,
                 (row * nx + cx0) as u32,
                 s.candidates,
             );
@@ -363,12 +364,13 @@ crate::simd::kernel! {
 
 crate::simd::kernel! {
     /// The voxels of a row with `|g|² > floor2` as candidates (`x0, y`: the first voxel's
-    /// coordinates, `q0` its ring offset), eight voxels to a test: most voxels of a CT volume
-    /// lie inside materials, where a test per voxel would be noise to the branch predictor.
-    fn candidates_row(m2: &[f32], floor2: f32, x0: i64, y: i64, q0: u32, out: &mut Vec<Candidate>) {
+    /// coordinates in the ring region, `q0` its ring offset), eight voxels to a test: most
+    /// voxels of a CT volume lie inside materials, where a test per voxel would be noise to
+    /// the branch predictor.
+    fn candidates_row(m2: &[f32], floor2: f32, x0: u32, y: u32, q0: u32, out: &mut Vec<Candidate>) {
         let mut push = |i: usize| {
             out.push(Candidate {
-                x: x0 + i as i64,
+                x: x0 + i as u32,
                 y,
                 q: q0 + i as u32,
             })
@@ -593,7 +595,10 @@ mod tests {
                     hist: Some(&mut hist),
                 }),
             );
-            got.extend(cand.iter().map(|c| (c.x, c.y, z, c.q)));
+            got.extend(cand.iter().map(|c| {
+                let (x, y) = (region.min[0] + c.x as i64, region.min[1] + c.y as i64);
+                (x, y, z, c.q)
+            }));
             for y in core.min[1]..core.max[1] {
                 for x in core.min[0]..core.max[0] {
                     let g = gradient_at(&field, field.offset([x, y, z]), &steps);

@@ -349,18 +349,30 @@ pub struct EdgeScratch {
     )>,
 }
 
-/// An edge-voxel found by the non-maximum suppression.
+/// An edge-voxel found by the non-maximum suppression: 28 bytes, since a noisy scan has
+/// tens of millions before the pruning.
 #[derive(Clone, Copy)]
 struct Maximum {
     /// Offset within a plane of the gradient ring.
     q: u32,
-    /// Voxel (global coordinates) and its global index.
-    v: [i64; 3],
-    index: u64,
-    /// `|g(v)|`; `|g(u−)|`, `|g(u+)|` (trilinear, from the suppression's f32 squares).
-    m: f64,
-    a: f64,
-    c: f64,
+    /// The voxel, counted from the gradient ring region's first ([`Ctx::origin`]).
+    at: [u32; 3],
+    /// `|g(v)|` (the f64 norm, rounded), `|g(u−)|²`, `|g(u+)|²` (the suppression's).
+    g: f32,
+    a2: f32,
+    c2: f32,
+}
+
+impl Maximum {
+    /// The voxel, global coordinates (`origin`: [`Ctx::origin`]).
+    #[inline]
+    fn v(&self, origin: [i64; 3]) -> [i64; 3] {
+        [
+            origin[0] + self.at[0] as i64,
+            origin[1] + self.at[1] as i64,
+            origin[2] + self.at[2] as i64,
+        ]
+    }
 }
 
 /// `φ` on demand, cached per grid point.
@@ -594,6 +606,8 @@ struct Ctx<'a, T> {
     unit: [bool; 3],
     /// `d / s_i`, for the suppression ([`suppression::scales`]).
     scales: [f32; 3],
+    /// The first voxel of the gradient ring's region, which [`Maximum`]s count from.
+    origin: [i64; 3],
     needs_phi: bool,
 }
 
@@ -639,10 +653,11 @@ impl<T: Sample> Ctx<'_, T> {
         phi: &mut PhiCache,
         stats: &mut EdgeStats,
     ) -> (EdgePoint, Option<BlurProfile>) {
-        let Maximum {
-            v, index, m, a, c, ..
-        } = *mx;
         let (field, steps, params) = (&self.field, &self.steps, self.params);
+        let v = mx.v(self.origin);
+        let index = global_index(params.dims, v);
+        let m = norm(g.at([0, 0, 0]));
+        let (a, c) = ((mx.a2 as f64).sqrt(), (mx.c2 as f64).sqrt());
         let spacing = params.spacing;
         let (line, (ac, cc)) = cubic.unwrap_or_else(|| {
             let line = self.line(g.at([0, 0, 0]));
@@ -893,6 +908,7 @@ fn sweep<T: Sample>(
         sy: ps[1],
         sz: ps[2],
     };
+    let grad_extent = core.pad_by([CUBIC_RADIUS.max(PROFILE_RADIUS); 3]);
     let ctx = Ctx {
         params,
         field,
@@ -901,6 +917,7 @@ fn sweep<T: Sample>(
         inv_spacing: params.spacing.map(|s| 1.0 / s),
         unit: params.spacing.map(|s| s == params.d()),
         scales: suppression::scales(params.spacing),
+        origin: grad_extent.min,
         needs_phi,
     };
     let half = ctx.steps.half.map(|h| h as f32);
@@ -909,7 +926,6 @@ fn sweep<T: Sample>(
     // Catmull-Rom and the blur profile, the candidates of each core plane, the non-maximum
     // suppression of a plane once the plane above it is computed and, in the survey, the
     // sub-voxel work of a plane once the two above it are.
-    let grad_extent = core.pad_by([CUBIC_RADIUS.max(PROFILE_RADIUS); 3]);
     let floor = floor.max(0.0);
     let floor2 = floor * floor;
     let ring = &mut scratch.ring;
@@ -941,20 +957,20 @@ fn sweep<T: Sample>(
             let planes = ring.planes(zn);
             if surveying {
                 // The survey uses the sampled maxima only: no need to test the others.
-                scratch
-                    .candidates
-                    .retain(|c| ctx.sampled(global_index(params.dims, [c.x, c.y, zn])));
+                scratch.candidates.retain(|c| {
+                    let v = [ctx.origin[0] + c.x as i64, ctx.origin[1] + c.y as i64, zn];
+                    ctx.sampled(global_index(params.dims, v))
+                });
             }
             let origin = ring.around(&planes, 0);
+            let zl = (zn - ctx.origin[2]) as u32;
             let mut push = |c: &Candidate, [_, a2, c2]: suppression::Magnitudes| {
-                let v = [c.x, c.y, zn];
                 scratch.maxima.push(Maximum {
                     q: c.q,
-                    v,
-                    index: global_index(params.dims, v),
-                    m: norm(origin.at_from(c.q)),
-                    a: (a2 as f64).sqrt(),
-                    c: (c2 as f64).sqrt(),
+                    at: [c.x, c.y, zl],
+                    g: norm(origin.at_from(c.q)) as f32,
+                    a2,
+                    c2,
                 });
             };
             // Eight candidates at a time (AVX2 gathers where the CPU has them).
@@ -983,7 +999,7 @@ fn sweep<T: Sample>(
             // The maxima of plane z − 1 (found just above) wait for the next plane.
             for mx in scratch.maxima[done..]
                 .iter()
-                .take_while(|mx| mx.v[2] == z - 2)
+                .take_while(|mx| mx.v(ctx.origin)[2] == z - 2)
             {
                 let (p, blur) = ctx.point(
                     &ring.around(&planes, mx.q),
@@ -1011,8 +1027,8 @@ fn sweep<T: Sample>(
             core,
             params.dims,
             mx.len(),
-            |i| (mx[i].index, mx[i].m as f32),
-            |i| mx[i].v,
+            |i| (global_index(params.dims, mx[i].v(ctx.origin)), mx[i].g),
+            |i| mx[i].v(ctx.origin),
             pr.t_low,
             pr.t_high,
         );
@@ -1073,8 +1089,7 @@ fn sweep<T: Sample>(
     rows_of.clear();
     rows_of.resize(ny * nzg, false);
     for m in &scratch.maxima {
-        let zi = (m.v[2] - grad_extent.min[2]) as usize;
-        let yi = (m.v[1] - grad_extent.min[1]) as usize;
+        let (zi, yi) = (m.at[2] as usize, m.at[1] as usize);
         rows_of[zi * ny + yi - reach..=zi * ny + yi + reach].fill(true);
     }
     let need = &mut scratch.need;
@@ -1083,9 +1098,10 @@ fn sweep<T: Sample>(
     let mx = &scratch.maxima;
     let mut i = 0;
     while i < mx.len() {
-        let z = mx[i].v[2];
+        let zl = mx[i].at[2];
+        let z = ctx.origin[2] + zl as i64;
         let mut e = i + 1;
-        while e < mx.len() && mx[e].v[2] == z {
+        while e < mx.len() && mx[e].at[2] == zl {
             e += 1;
         }
         ring.seek(z - 2);
