@@ -405,7 +405,8 @@ mod tests {
     fn hashed_gradient(ext: &crate::grid::Extent) -> [Vec<f32>; 3] {
         let h = |p: [i64; 3], k: u64| {
             let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
-            ((x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15 + k) >> 40) as f32 / 1e3 - 8.0
+            // (Mixed with the component: a product alone left the three nearly equal.)
+            (super::super::mix(x as u64 ^ (k << 32)) >> 40) as f32 * (16.0 / 16_777_216.0) - 8.0
         };
         [1, 2, 3].map(|k| ext.points().map(|p| h(p, k)).collect())
     }
