@@ -777,22 +777,14 @@ impl<T: Sample> Ctx<'_, T> {
         };
         (point, blur)
     }
+}
 
-    /// [`Ctx::point`] for [`detect`]: the blur profile, if any, inverted into the point.
-    fn detected(
-        &self,
-        g: &Around,
-        mx: &Maximum,
-        cubic: Option<(Line, (f64, f64))>,
-        phi: &mut PhiCache,
-        stats: &mut EdgeStats,
-    ) -> EdgePoint {
-        let (mut p, blur) = self.point(g, mx, cubic, phi, stats);
-        if let Some(s) = blur.and_then(|b| b.sample(self.params.spacing)) {
-            p.sigma = s.sigma;
-        }
-        p
+/// A point of [`detect`] ([`Ctx::point`]): its blur profile, if any, inverted into it.
+fn with_blur((mut p, blur): (EdgePoint, Option<BlurProfile>), spacing: [f64; 3]) -> EdgePoint {
+    if let Some(s) = blur.and_then(|b| b.sample(spacing)) {
+        p.sigma = s.sigma;
     }
+    p
 }
 
 fn run(
@@ -1122,23 +1114,29 @@ fn sweep<T: Sample>(
         for quad in &mut quads {
             let cubic = ctx.cubic4(&origin, [0, 1, 2, 3].map(|l| quad[l].q));
             for (m, cu) in quad.iter().zip(cubic) {
-                let p = ctx.detected(
-                    &ring.around(&planes, m.q),
-                    m,
-                    Some(cu),
-                    &mut phi,
-                    &mut out.stats,
+                let p = with_blur(
+                    ctx.point(
+                        &ring.around(&planes, m.q),
+                        m,
+                        Some(cu),
+                        &mut phi,
+                        &mut out.stats,
+                    ),
+                    params.spacing,
                 );
                 out.points.push(p);
             }
         }
         for m in quads.remainder() {
-            let p = ctx.detected(
-                &ring.around(&planes, m.q),
-                m,
-                None,
-                &mut phi,
-                &mut out.stats,
+            let p = with_blur(
+                ctx.point(
+                    &ring.around(&planes, m.q),
+                    m,
+                    None,
+                    &mut phi,
+                    &mut out.stats,
+                ),
+                params.spacing,
             );
             out.points.push(p);
         }
