@@ -140,19 +140,9 @@ pub struct Scan<'a> {
     /// Core voxels with `|g|² > floor2` are candidates.
     pub floor2: f32,
     /// Where their positions go, in x-fastest order.
-    pub candidates: &'a mut Vec<Candidate>,
+    pub candidates: &'a mut Vec<u32>,
     /// With a histogram, every core voxel's `|g|²` is counted.
     pub hist: Option<&'a mut super::sigma::GradientHistogram>,
-}
-
-/// A core voxel with `|g|` above the floor: its `x, y` counted from the ring region's first
-/// voxel and its offset within a plane of the ring (12 bytes: a noisy scan has tens of
-/// millions).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Candidate {
-    pub x: u32,
-    pub y: u32,
-    pub q: u32,
 }
 
 impl GradientRing {
@@ -191,6 +181,12 @@ impl GradientRing {
     #[inline]
     fn slot(&self, z: i64) -> usize {
         ((z - self.region().min[2]) as usize % RING) * self.plane
+    }
+
+    /// The voxels of a row of the region (what in-plane offsets count rows by).
+    #[inline]
+    pub fn row_length(&self) -> u32 {
+        self.nx as u32
     }
 
     /// Offset of `(x, y)` within a plane.
@@ -270,15 +266,8 @@ impl GradientRing {
             let (gx, gy, gz) = (&gx[cx0..cx1], &gy[cx0..cx1], &gz[cx0..cx1]);
             let m2 = &mut m2_row[..cx1 - cx0];
             magnitude_row([gx, gy, gz], m2);
-            // The candidates' x, y and ring offsets follow from their place in the row.
-            candidates_row(
-                m2,
-                s.floor2,
-                cx0 as u32,
-                row as u32,
-                (row * nx + cx0) as u32,
-                s.candidates,
-            );
+            // The candidates' ring offsets follow from their place in the row.
+            candidates_row(m2, s.floor2, (row * nx + cx0) as u32, s.candidates);
             if let Some(h) = s.hist.as_deref_mut() {
                 for &m in m2.iter() {
                     h.add_squared(m);
@@ -362,38 +351,100 @@ crate::simd::kernel! {
     }
 }
 
-crate::simd::kernel! {
-    /// The voxels of a row with `|g|² > floor2` as candidates (`x0, y`: the first voxel's
-    /// coordinates in the ring region, `q0` its ring offset), eight voxels to a test: most
-    /// voxels of a CT volume lie inside materials, where a test per voxel would be noise to
-    /// the branch predictor.
-    fn candidates_row(m2: &[f32], floor2: f32, x0: u32, y: u32, q0: u32, out: &mut Vec<Candidate>) {
-        let mut push = |i: usize| {
-            out.push(Candidate {
-                x: x0 + i as u32,
-                y,
-                q: q0 + i as u32,
-            })
-        };
-        let mut chunks = m2.chunks_exact(8);
-        for (c, chunk) in (&mut chunks).enumerate() {
-            // The test for any first: that is what the compiler makes one vector compare of.
-            if chunk.iter().fold(false, |any, &m| any | (m > floor2)) {
-                let mut mask = chunk
-                    .iter()
-                    .enumerate()
-                    .fold(0u32, |mask, (j, &m)| mask | ((m > floor2) as u32) << j);
-                while mask != 0 {
-                    push(c * 8 + mask.trailing_zeros() as usize);
-                    mask &= mask - 1;
+/// The ring offsets `q0 + i` of the voxels `i` of a row with `|g|² > floor2` (`m2`), in
+/// order: with AVX2, eight voxels to a compare whose mask picks, from a table, the
+/// permutation that packs the offsets to the left, stored eight at a time (most voxels of a
+/// CT volume lie inside materials; most candidates come in runs along an edge). The same
+/// list either way.
+#[inline]
+pub fn candidates_row(m2: &[f32], floor2: f32, q0: u32, out: &mut Vec<u32>) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::avx2() {
+        // SAFETY: the CPU has AVX2.
+        unsafe { candidates_avx2(m2, floor2, q0, out) };
+        return;
+    }
+    candidates_portable(m2, floor2, q0, out);
+}
+
+/// [`candidates_row`] lane by lane, eight voxels to a test (a test per voxel would be
+/// noise to the branch predictor inside materials).
+fn candidates_portable(m2: &[f32], floor2: f32, q0: u32, out: &mut Vec<u32>) {
+    let mut chunks = m2.chunks_exact(8);
+    for (c, chunk) in (&mut chunks).enumerate() {
+        if chunk.iter().fold(false, |any, &m| any | (m > floor2)) {
+            for (j, &m) in chunk.iter().enumerate() {
+                if m > floor2 {
+                    out.push(q0 + (c * 8 + j) as u32);
                 }
             }
         }
-        let rest = m2.len() - chunks.remainder().len();
-        for (j, &m) in chunks.remainder().iter().enumerate() {
-            if m > floor2 {
-                push(rest + j);
+    }
+    let rest = m2.len() - chunks.remainder().len();
+    for (j, &m) in chunks.remainder().iter().enumerate() {
+        if m > floor2 {
+            out.push(q0 + (rest + j) as u32);
+        }
+    }
+}
+
+/// For each 8-bit mask, the lanes set in it, in order, then zeros.
+const LEFT_PACK: [[u8; 8]; 256] = {
+    let mut t = [[0u8; 8]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut n, mut lane) = (0, 0);
+        while lane < 8 {
+            if mask & (1 << lane) != 0 {
+                t[mask][n] = lane as u8;
+                n += 1;
             }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+/// [`candidates_row`] with AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn candidates_avx2(m2: &[f32], floor2: f32, q0: u32, out: &mut Vec<u32>) {
+    use std::arch::x86_64::*;
+    // At most one offset per voxel: the stores below stay within the capacity.
+    out.reserve(m2.len());
+    let floor = _mm256_set1_ps(floor2);
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let mut chunks = m2.chunks_exact(8);
+    for (c, chunk) in (&mut chunks).enumerate() {
+        // SAFETY: `chunk` is eight f32.
+        let v = unsafe { _mm256_loadu_ps(chunk.as_ptr()) };
+        let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(v, floor)) as usize;
+        if mask == 0 {
+            continue;
+        }
+        // SAFETY: a table row is eight bytes, the 64 bits loaded.
+        let pick = unsafe { _mm_loadl_epi64(LEFT_PACK[mask].as_ptr() as *const __m128i) };
+        let q = _mm256_add_epi32(
+            _mm256_set1_epi32((q0 + (c * 8) as u32) as i32),
+            _mm256_permutevar8x32_epi32(lanes, _mm256_cvtepu8_epi32(pick)),
+        );
+        let len = out.len();
+        // SAFETY: `len + 8 ≤ capacity`: `len` is at most the length before this row plus
+        // `8c`, the capacity at least that length plus `m2.len() ≥ 8(c + 1)`; the lanes
+        // past the `popcount(mask)` kept are written but not counted in the length.
+        unsafe {
+            _mm256_storeu_si256(out.as_mut_ptr().add(len) as *mut __m256i, q);
+            out.set_len(len + mask.count_ones() as usize);
+        }
+    }
+    let rest = m2.len() - chunks.remainder().len();
+    for (j, &m) in chunks.remainder().iter().enumerate() {
+        if m > floor2 {
+            out.push(q0 + (rest + j) as u32);
         }
     }
 }
@@ -549,6 +600,48 @@ mod tests {
     }
 
     #[test]
+    fn the_candidate_scan_lists_every_voxel_above_the_floor_in_order() {
+        // Rows of every length up to three chunks and a remainder, values hashed so that
+        // every mask of eight occurs, with NaN (never a candidate) and exact ties.
+        let value = |i: u64| -> f32 {
+            let h = super::super::mix(i) >> 40;
+            match h % 11 {
+                0 => f32::NAN,
+                1 => 5.0,
+                _ => (h % 1000) as f32 / 100.0,
+            }
+        };
+        let mut masks = [false; 256];
+        for len in 0..=29usize {
+            for start in [0u64, 1000, 77_777].map(|s| s + 100 * len as u64) {
+                let m2: Vec<f32> = (0..len as u64).map(|i| value(start + i)).collect();
+                for chunk in m2.chunks_exact(8) {
+                    let mask = chunk
+                        .iter()
+                        .enumerate()
+                        .fold(0, |k, (j, &m)| k | (usize::from(m > 5.0) << j));
+                    masks[mask] = true;
+                }
+                let want: Vec<u32> = (0..len)
+                    .filter(|&i| m2[i] > 5.0)
+                    .map(|i| 40 + i as u32)
+                    .collect();
+                // What the list held before stays; the row's offsets follow.
+                let mut fast = vec![7u32, 9];
+                candidates_row(&m2, 5.0, 40, &mut fast);
+                let mut portable = vec![7u32, 9];
+                candidates_portable(&m2, 5.0, 40, &mut portable);
+                assert_eq!(&fast[..2], &[7, 9]);
+                assert_eq!(&fast[2..], &want[..], "length {len}");
+                assert_eq!(portable, fast, "length {len}");
+            }
+        }
+        // The 126 chunks of distinct values cover a good share of the 256 masks.
+        let seen = masks.iter().filter(|&&m| m).count();
+        assert!(seen > 60, "{seen} masks");
+    }
+
+    #[test]
     fn ring_planes_match_the_pointwise_gradient_and_list_candidates_in_order() {
         let s = [1.0, 0.7, 1.3];
         let ext = Extent::new([0, 0, 0], [11, 10, 12]);
@@ -595,9 +688,13 @@ mod tests {
                     hist: Some(&mut hist),
                 }),
             );
-            got.extend(cand.iter().map(|c| {
-                let (x, y) = (region.min[0] + c.x as i64, region.min[1] + c.y as i64);
-                (x, y, z, c.q)
+            let nx = ring.row_length();
+            got.extend(cand.iter().map(|&q| {
+                let (x, y) = (
+                    region.min[0] + (q % nx) as i64,
+                    region.min[1] + (q / nx) as i64,
+                );
+                (x, y, z, q)
             }));
             for y in core.min[1]..core.max[1] {
                 for x in core.min[0]..core.max[0] {

@@ -60,9 +60,7 @@ pub mod suppression;
 
 use crate::grid::{Extent, global_index};
 pub use crate::volume::Samples;
-use derivatives::{
-    Around, Candidate, Field, GradientRing, Sample, Scan, Steps, gradient4_at, phi_at,
-};
+use derivatives::{Around, Field, GradientRing, Sample, Scan, Steps, gradient4_at, phi_at};
 pub use sigma::{
     BlurEstimate, BlurProfile, BlurSample, DataThresholds, GradientHistogram, Thresholds,
     data_thresholds, estimate_blur, estimate_blur_from, estimate_sigma, estimation_floors,
@@ -330,9 +328,9 @@ pub struct EdgeScratch {
     tmp_a: Vec<f32>,
     tmp_b: Vec<f32>,
     ring: GradientRing,
-    /// The candidates of the plane just computed, and of the plane before it.
-    next: Vec<Candidate>,
-    candidates: Vec<Candidate>,
+    /// The candidates (ring offsets) of the plane just computed, and of the plane before it.
+    next: Vec<u32>,
+    candidates: Vec<u32>,
     maxima: Vec<Maximum>,
     /// Per plane of the gradient extent, the rows the maxima of that plane read; the rows
     /// of the plane being computed.
@@ -949,18 +947,20 @@ fn sweep<T: Sample>(
             let planes = ring.planes(zn);
             if surveying {
                 // The survey uses the sampled maxima only: no need to test the others.
-                scratch.candidates.retain(|c| {
-                    let v = [ctx.origin[0] + c.x as i64, ctx.origin[1] + c.y as i64, zn];
+                let nx = ring.row_length();
+                scratch.candidates.retain(|&q| {
+                    let (x, y) = (q % nx, q / nx);
+                    let v = [ctx.origin[0] + x as i64, ctx.origin[1] + y as i64, zn];
                     ctx.sampled(global_index(params.dims, v))
                 });
             }
             let origin = ring.around(&planes, 0);
-            let zl = (zn - ctx.origin[2]) as u32;
-            let mut push = |c: &Candidate, [_, a2, c2]: suppression::Magnitudes| {
+            let (zl, nx) = ((zn - ctx.origin[2]) as u32, ring.row_length());
+            let mut push = |q: u32, [_, a2, c2]: suppression::Magnitudes| {
                 scratch.maxima.push(Maximum {
-                    q: c.q,
-                    at: [c.x, c.y, zl],
-                    g: norm(origin.at_from(c.q)) as f32,
+                    q,
+                    at: [q % nx, q / nx, zl],
+                    g: norm(origin.at_from(q)) as f32,
                     a2,
                     c2,
                 });
@@ -968,19 +968,19 @@ fn sweep<T: Sample>(
             // Eight candidates at a time (AVX2 gathers where the CPU has them).
             let mut groups = scratch.candidates.chunks_exact(8);
             for grp in &mut groups {
-                let q: [u32; 8] = std::array::from_fn(|l| grp[l].q);
-                let [m2, a2, c2] = suppression::magnitudes8(&origin, &q, ctx.scales);
-                for (l, c) in grp.iter().enumerate() {
+                let q: &[u32; 8] = grp.try_into().expect("eight");
+                let [m2, a2, c2] = suppression::magnitudes8(&origin, q, ctx.scales);
+                for (l, &ql) in q.iter().enumerate() {
                     let mags = [m2[l], a2[l], c2[l]];
                     if suppression::is_maximum(mags) {
-                        push(c, mags);
+                        push(ql, mags);
                     }
                 }
             }
-            for c in groups.remainder() {
-                let mags = suppression::magnitudes(&origin, c.q, ctx.scales);
+            for &q in groups.remainder() {
+                let mags = suppression::magnitudes(&origin, q, ctx.scales);
                 if suppression::is_maximum(mags) {
-                    push(c, mags);
+                    push(q, mags);
                 }
             }
         }
