@@ -96,7 +96,7 @@ pub fn generate(
         .collect();
     let count = slabs.len() as u64;
     // Stopped at the next slab by Ctrl-C: the temporary output is removed as `writer` drops.
-    driver.run_ordered_stoppable(
+    driver.run_ordered(
         "phantom",
         "slabs",
         slabs.into_iter(),

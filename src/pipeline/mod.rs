@@ -351,42 +351,12 @@ impl Driver {
     }
 
     /// The general form: `load` runs on one reader thread in sequence order, `work` on the
-    /// pool, `sink` on the calling thread in sequence order. Stops at the first error.
-    pub fn run_ordered<I, L, T, W, E>(
-        &self,
-        stage: &str,
-        unit: &str,
-        items: impl ExactSizeIterator<Item = I> + Send,
-        load: impl FnMut(I) -> Result<L, E> + Send,
-        work: impl Fn(L, &mut W) -> Result<T, E> + Sync,
-        sink: impl FnMut(u64, T) -> Result<(), E>,
-    ) -> Result<(), E>
-    where
-        L: Send,
-        T: Send,
-        W: Default,
-        E: Send,
-    {
-        self.run_inner(
-            stage,
-            unit,
-            items,
-            |_: &I| 0,
-            load,
-            work,
-            sink,
-            None,
-            None,
-            self.in_flight,
-        )
-    }
-
-    /// [`Driver::run_ordered`] that stops at the next item after Ctrl-C or SIGTERM (once
-    /// [`install_interrupt_handler`] is installed) with the error `stopped()`: for a phase
-    /// that saves nothing but must not be killed half-way, its temporary outputs being
-    /// removed as they drop.
+    /// pool, `sink` on the calling thread in sequence order. Stops at the first error, and
+    /// at the next item after Ctrl-C or SIGTERM (once [`install_interrupt_handler`] is
+    /// installed) with the error `stopped()`: for a phase that saves nothing but must not be
+    /// killed half-way, its temporary outputs being removed as they drop.
     #[allow(clippy::too_many_arguments)]
-    pub fn run_ordered_stoppable<I, L, T, W, E>(
+    pub fn run_ordered<I, L, T, W, E>(
         &self,
         stage: &str,
         unit: &str,
@@ -792,6 +762,7 @@ mod tests {
             "t",
             "items",
             0..1000u64 as usize,
+            || "stopped".to_string(),
             |i| Ok(i as u64),
             |i, _: &mut ()| {
                 if i == 37 {
@@ -821,6 +792,7 @@ mod tests {
                 "t",
                 "items",
                 0..500usize,
+                || (),
                 |i| {
                     let n = live.fetch_add(1, Ordering::SeqCst) + 1;
                     peak.fetch_max(n, Ordering::SeqCst);
