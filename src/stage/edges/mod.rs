@@ -57,6 +57,8 @@ pub mod sigma;
 pub mod smooth;
 pub mod subvoxel;
 pub mod suppression;
+#[cfg(test)]
+mod testing;
 
 use crate::grid::{Extent, global_index};
 pub use crate::volume::Samples;

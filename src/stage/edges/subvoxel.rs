@@ -48,38 +48,6 @@ pub fn cells(delta: [f64; 3]) -> ([isize; 3], [f64; 3]) {
     ([c[0].0, c[1].0, c[2].0], [c[0].1, c[1].1, c[2].1])
 }
 
-/// The gradient vector trilinearly interpolated (component-wise) at `v + delta`, `g` the
-/// gradient around `v`.
-#[inline]
-pub fn interpolate_gradient(g: &Around, delta: [f64; 3]) -> [f64; 3] {
-    let (b, f) = cells(delta);
-    let p0 = g.offset(b);
-    let p1 = g.offset([b[0], b[1], b[2] + 1]);
-    [
-        trilinear_in(g.gx, p0, p1, g.sy, f),
-        trilinear_in(g.gy, p0, p1, g.sy, f),
-        trilinear_in(g.gz, p0, p1, g.sy, f),
-    ]
-}
-
-/// Trilinear interpolation of `arr` in the cell whose corners start at `p0` (lower plane)
-/// and `p1` (upper plane), rows `sy` apart: one bounds check per plane.
-#[inline(always)]
-fn trilinear_in(arr: &[f32], p0: usize, p1: usize, sy: usize, f: [f64; 3]) -> f64 {
-    let (r0, r1) = (&arr[p0..p0 + sy + 2], &arr[p1..p1 + sy + 2]);
-    let c = [
-        r0[0] as f64,
-        r0[1] as f64,
-        r0[sy] as f64,
-        r0[sy + 1] as f64,
-        r1[0] as f64,
-        r1[1] as f64,
-        r1[sy] as f64,
-        r1[sy + 1] as f64,
-    ];
-    trilinear(&c, f)
-}
-
 /// Index into a 3×3×3 block (offsets −1..=1, x fastest) of the corner `d` of a cell.
 #[inline]
 fn block_index(d: [isize; 3]) -> usize {
@@ -311,6 +279,7 @@ fn zero_along(phi: impl Fn(f64) -> f64, t: f64, start: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::stage::edges::testing::{around_origin, hashed_gradient};
 
     #[test]
     fn cells_keep_the_stencil_within_one_voxel() {
@@ -389,28 +358,6 @@ mod tests {
         }
     }
 
-    /// The gradient `g` laid out over `ext` around its voxel `(0, 0, 0)`.
-    fn around_origin<'a>(ext: &crate::grid::Extent, g: [&'a [f32]; 3]) -> Around<'a> {
-        Around {
-            gx: g[0],
-            gy: g[1],
-            gz: g[2],
-            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
-            sy: ext.strides()[1],
-        }
-    }
-
-    /// Three components of hashed values in `[−8, 8]` over `ext`: no structure an
-    /// interpolation could be right on by accident.
-    fn hashed_gradient(ext: &crate::grid::Extent) -> [Vec<f32>; 3] {
-        let h = |p: [i64; 3], k: u64| {
-            let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
-            // (Mixed with the component: a product alone left the three nearly equal.)
-            (super::super::mix(x as u64 ^ (k << 32)) >> 40) as f32 * (16.0 / 16_777_216.0) - 8.0
-        };
-        [1, 2, 3].map(|k| ext.points().map(|p| h(p, k)).collect())
-    }
-
     #[test]
     fn catmull_rom_on_a_face_gives_the_full_stencils_values() {
         use crate::grid::Extent;
@@ -441,42 +388,6 @@ mod tests {
             interpolate_gradient_cubic_face(&g, 2, d),
             interpolate_gradient_cubic(&g, d)
         );
-    }
-
-    #[test]
-    fn trilinear_gradient_interpolation_is_exact_on_an_affine_gradient_field() {
-        use crate::grid::Extent;
-        let ext = Extent::new([-2, -2, -2], [3, 3, 3]);
-        let f = |p: [f64; 3]| -> [f64; 3] {
-            [
-                1.0 + 0.5 * p[0] - p[1] + 0.25 * p[2],
-                -2.0 + 0.75 * p[1],
-                0.5 - p[0] + 2.0 * p[2],
-            ]
-        };
-        let (mut gx, mut gy, mut gz) = (Vec::new(), Vec::new(), Vec::new());
-        for p in ext.points() {
-            let v = f(p.map(|c| c as f64));
-            gx.push(v[0] as f32);
-            gy.push(v[1] as f32);
-            gz.push(v[2] as f32);
-        }
-        let g = around_origin(&ext, [&gx, &gy, &gz]);
-        for d in [
-            [0.3, -0.7, 0.9],
-            [-1.0, 0.5, 0.0],
-            [0.99, -0.01, -0.99],
-            [0.0; 3],
-        ] {
-            let got = interpolate_gradient(&g, d);
-            let want = f(d);
-            for i in 0..3 {
-                assert!(
-                    (got[i] - want[i]).abs() < 1e-5,
-                    "{d:?}: {got:?} vs {want:?}"
-                );
-            }
-        }
     }
 
     #[test]

@@ -276,31 +276,11 @@ mod avx2 {
 mod tests {
     use super::*;
     use crate::grid::Extent;
+    use crate::stage::edges::testing::{around_origin, hashed_gradient};
 
-    /// Three components of hashed values in `[−8, 8]` over `ext`, with a share of exact
-    /// ties and zeros: no structure an interpolation could be right on by accident.
-    fn hashed(ext: &Extent) -> [Vec<f32>; 3] {
-        let h = |p: [i64; 3], k: u64| {
-            let x = (p[0] * 73_856_093) ^ (p[1] * 19_349_663) ^ (p[2] * 83_492_791);
-            let r = super::super::mix(x as u64 ^ (k << 32)) >> 40;
-            match r % 16 {
-                0 => 0.0,
-                1 => 2.0,
-                2 => -2.0,
-                _ => r as f32 * (16.0 / 16_777_216.0) - 8.0,
-            }
-        };
-        [1, 2, 3].map(|k| ext.points().map(|p| h(p, k)).collect())
-    }
-
+    /// [`around_origin`] over the three components.
     fn around<'a>(ext: &Extent, g: &'a [Vec<f32>; 3]) -> Around<'a> {
-        Around {
-            gx: &g[0],
-            gy: &g[1],
-            gz: &g[2],
-            plane: std::array::from_fn(|k| ext.offset_of([0, 0, k as i64 - 2])),
-            sy: ext.strides()[1],
-        }
+        around_origin(ext, [&g[0], &g[1], &g[2]])
     }
 
     /// The interior voxels of plane 0 of `ext` (x, y within one of the sides), as
@@ -355,7 +335,7 @@ mod tests {
     #[test]
     fn eight_lanes_give_the_scalar_bits_on_every_voxel() {
         let ext = Extent::new([-2, -2, -2], [29, 13, 3]);
-        let g = hashed(&ext);
+        let g = hashed_gradient(&ext);
         let a = around(&ext, &g);
         let q = interior(&ext);
         for spacing in [
@@ -405,7 +385,7 @@ mod tests {
     #[test]
     fn the_magnitudes_are_the_trilinear_ones_of_method_md() {
         let ext = Extent::new([-2, -2, -2], [25, 17, 3]);
-        let g = hashed(&ext);
+        let g = hashed_gradient(&ext);
         let a = around(&ext, &g);
         for spacing in [[1.0, 1.0, 1.0], [0.2, 0.2, 0.5], [0.7, 0.35, 0.35]] {
             let ds = scales(spacing);
@@ -436,6 +416,47 @@ mod tests {
             assert!(faces > 0, "spacing {spacing:?}: {faces} faces");
             if spacing != [1.0; 3] {
                 assert!(faces < interior(&ext).len());
+            }
+        }
+    }
+
+    #[test]
+    fn the_interpolation_is_exact_on_an_affine_gradient_field() {
+        // Trilinear (and on a face, bilinear) interpolation reproduces an affine field.
+        let ext = Extent::new([-2, -2, -2], [3, 3, 3]);
+        let f = |p: [f32; 3]| -> [f32; 3] {
+            [
+                1.0 + 0.5 * p[0] - p[1] + 0.25 * p[2],
+                -2.0 + 0.75 * p[1],
+                0.5 - p[0] + 2.0 * p[2],
+            ]
+        };
+        let g: [Vec<f32>; 3] =
+            [0, 1, 2].map(|i| ext.points().map(|p| f(p.map(|c| c as f32))[i]).collect());
+        let a = around(&ext, &g);
+        let cells = [
+            [0.3, -0.7, 0.9],
+            [-1.0, 0.5, 0.0],
+            [0.99, -0.01, -0.99],
+            [0.0; 3],
+        ];
+        let faces = [
+            (0, [1.0, -0.3, 0.6]),
+            (1, [0.2, -1.0, -0.9]),
+            (2, [-0.45, 0.8, 1.0]),
+        ];
+        let cases = cells
+            .iter()
+            .map(|&d| (d, 0, false))
+            .chain(faces.iter().map(|&(k, d)| (d, k, true)));
+        for (d, k, face) in cases {
+            let got = interpolate(&a, 0, d, k, face);
+            let want = f(d);
+            for i in 0..3 {
+                assert!(
+                    (got[i] - want[i]).abs() < 1e-5,
+                    "{d:?} (face {face}): {got:?} vs {want:?}"
+                );
             }
         }
     }
