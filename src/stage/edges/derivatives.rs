@@ -442,11 +442,7 @@ unsafe fn candidates_avx2(m2: &[f32], floor2: f32, q0: u32, out: &mut Vec<u32>) 
         }
     }
     let rest = m2.len() - chunks.remainder().len();
-    for (j, &m) in chunks.remainder().iter().enumerate() {
-        if m > floor2 {
-            out.push(q0 + (rest + j) as u32);
-        }
-    }
+    candidates_portable(chunks.remainder(), floor2, q0 + rest as u32, out);
 }
 
 /// The gradient around one voxel `v` of a [`GradientRing`]: offsets of `v + (0, 0, dz)` for

@@ -355,7 +355,7 @@ pub struct EdgeScratch {
 struct Maximum {
     /// Offset within a plane of the gradient ring.
     q: u32,
-    /// The voxel, counted from the gradient ring region's first ([`Ctx::origin`]).
+    /// The voxel, counted from the gradient ring region's first ([`Ctx::ring_min`]).
     at: [u32; 3],
     /// `|g(v)|` (the f64 norm, rounded), `|g(u−)|²`, `|g(u+)|²` (the suppression's).
     g: f32,
@@ -364,13 +364,13 @@ struct Maximum {
 }
 
 impl Maximum {
-    /// The voxel, global coordinates (`origin`: [`Ctx::origin`]).
+    /// The voxel, global coordinates (`ring_min`: [`Ctx::ring_min`]).
     #[inline]
-    fn v(&self, origin: [i64; 3]) -> [i64; 3] {
+    fn v(&self, ring_min: [i64; 3]) -> [i64; 3] {
         [
-            origin[0] + self.at[0] as i64,
-            origin[1] + self.at[1] as i64,
-            origin[2] + self.at[2] as i64,
+            ring_min[0] + self.at[0] as i64,
+            ring_min[1] + self.at[1] as i64,
+            ring_min[2] + self.at[2] as i64,
         ]
     }
 }
@@ -415,11 +415,12 @@ fn offset_by(o: usize, d: [isize; 3], sy: usize, sz: usize) -> usize {
     (o as isize + d[0] + d[1] * sy as isize + d[2] * sz as isize) as usize
 }
 
-/// The gradient line through a voxel: `e`, `t`, `dir` (voxels per unit `s`), `delta =
-/// t·dir` (the displacement of `u+` from `v`, in voxels) and, where `u±` lie on faces of the
-/// 3×3×3 block, the faces' axis.
+/// The gradient line through a voxel: `|g|`, `e`, `t`, `dir` (voxels per unit `s`), `delta
+/// = t·dir` (the displacement of `u+` from `v`, in voxels) and, where `u±` lie on faces of
+/// the 3×3×3 block, the faces' axis.
 #[derive(Clone, Copy)]
 struct Line {
+    m: f64,
     e: [f64; 3],
     t: f64,
     dir: [f64; 3],
@@ -452,7 +453,7 @@ fn line_parts(g: [f64; 3], d: f64, s: [f64; 3]) -> (f64, [f64; 3], f64, [f64; 3]
 /// face's nodes only.
 #[inline(always)]
 fn gradient_line(g: [f64; 3], d: f64, s: [f64; 3], unit: [bool; 3]) -> Line {
-    let (_, e, t, dir, mut delta) = line_parts(g, d, s);
+    let (m, e, t, dir, mut delta) = line_parts(g, d, s);
     let (ax, ay, az) = (e[0].abs(), e[1].abs(), e[2].abs());
     let k = if ax >= ay && ax >= az {
         0
@@ -467,6 +468,7 @@ fn gradient_line(g: [f64; 3], d: f64, s: [f64; 3], unit: [bool; 3]) -> Line {
         k
     });
     Line {
+        m,
         e,
         t,
         dir,
@@ -607,7 +609,7 @@ struct Ctx<'a, T> {
     /// `d / s_i`, for the suppression ([`suppression::scales`]).
     scales: [f32; 3],
     /// The first voxel of the gradient ring's region, which [`Maximum`]s count from.
-    origin: [i64; 3],
+    ring_min: [i64; 3],
     needs_phi: bool,
 }
 
@@ -654,16 +656,15 @@ impl<T: Sample> Ctx<'_, T> {
         stats: &mut EdgeStats,
     ) -> (EdgePoint, Option<BlurProfile>) {
         let (field, steps, params) = (&self.field, &self.steps, self.params);
-        let v = mx.v(self.origin);
+        let v = mx.v(self.ring_min);
         let index = global_index(params.dims, v);
-        let m = norm(g.at([0, 0, 0]));
         let (a, c) = ((mx.a2 as f64).sqrt(), (mx.c2 as f64).sqrt());
         let spacing = params.spacing;
         let (line, (ac, cc)) = cubic.unwrap_or_else(|| {
             let line = self.line(g.at([0, 0, 0]));
             (line, cubic_norms(g, &line))
         });
-        let (e, t, dir) = (line.e, line.t, line.dir);
+        let (m, e, t, dir) = (line.m, line.e, line.t, line.dir);
         let fo = field.offset(v);
         let po = if self.needs_phi {
             phi.extent.offset_of(v)
@@ -909,7 +910,7 @@ fn sweep<T: Sample>(
         inv_spacing: params.spacing.map(|s| 1.0 / s),
         unit: params.spacing.map(|s| s == params.d()),
         scales: suppression::scales(params.spacing),
-        origin: grad_extent.min,
+        ring_min: grad_extent.min,
         needs_phi,
     };
     let half = ctx.steps.half.map(|h| h as f32);
@@ -952,12 +953,12 @@ fn sweep<T: Sample>(
                 let nx = ring.row_length();
                 scratch.candidates.retain(|&q| {
                     let (x, y) = (q % nx, q / nx);
-                    let v = [ctx.origin[0] + x as i64, ctx.origin[1] + y as i64, zn];
+                    let v = [ctx.ring_min[0] + x as i64, ctx.ring_min[1] + y as i64, zn];
                     ctx.sampled(global_index(params.dims, v))
                 });
             }
             let origin = ring.around(&planes, 0);
-            let (zl, nx) = ((zn - ctx.origin[2]) as u32, ring.row_length());
+            let (zl, nx) = ((zn - ctx.ring_min[2]) as u32, ring.row_length());
             let mut push = |q: u32, [_, a2, c2]: suppression::Magnitudes| {
                 scratch.maxima.push(Maximum {
                     q,
@@ -991,9 +992,10 @@ fn sweep<T: Sample>(
         if surveying && in_part(z - 2) {
             let planes = ring.planes(z - 2);
             // The maxima of plane z − 1 (found just above) wait for the next plane.
+            let zl = (z - 2 - ctx.ring_min[2]) as u32;
             for mx in scratch.maxima[done..]
                 .iter()
-                .take_while(|mx| mx.v(ctx.origin)[2] == z - 2)
+                .take_while(|mx| mx.at[2] == zl)
             {
                 let (p, blur) = ctx.point(
                     &ring.around(&planes, mx.q),
@@ -1021,8 +1023,8 @@ fn sweep<T: Sample>(
             core,
             params.dims,
             mx.len(),
-            |i| (global_index(params.dims, mx[i].v(ctx.origin)), mx[i].g),
-            |i| mx[i].v(ctx.origin),
+            |i| (global_index(params.dims, mx[i].v(ctx.ring_min)), mx[i].g),
+            |i| mx[i].v(ctx.ring_min),
             pr.t_low,
             pr.t_high,
         );
@@ -1093,7 +1095,7 @@ fn sweep<T: Sample>(
     let mut i = 0;
     while i < mx.len() {
         let zl = mx[i].at[2];
-        let z = ctx.origin[2] + zl as i64;
+        let z = ctx.ring_min[2] + zl as i64;
         let mut e = i + 1;
         while e < mx.len() && mx[e].at[2] == zl {
             e += 1;

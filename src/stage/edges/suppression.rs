@@ -195,6 +195,12 @@ mod avx2 {
         let all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
         let k2 = _mm256_xor_ps(_mm256_or_ps(k0, k1), all);
         let gmax = _mm256_blendv_ps(_mm256_blendv_ps(a[2], a[1], k1), a[0], k0);
+        let squared = |v: [__m256; 3]| {
+            _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(v[0], v[0]), _mm256_mul_ps(v[1], v[1])),
+                _mm256_mul_ps(v[2], v[2]),
+            )
+        };
         let dsv = ds.map(|s| _mm256_set1_ps(s));
         if ds != [1.0; 3] {
             let dsk = _mm256_blendv_ps(_mm256_blendv_ps(dsv[2], dsv[1], k1), dsv[0], k0);
@@ -258,17 +264,6 @@ mod avx2 {
             unsafe { _mm256_storeu_ps(o.as_mut_ptr(), x) };
         }
         Some(out)
-    }
-
-    #[inline(always)]
-    fn squared(v: [__m256; 3]) -> __m256 {
-        // SAFETY: only called from the AVX2 function above (inlined into it).
-        unsafe {
-            _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(v[0], v[0]), _mm256_mul_ps(v[1], v[1])),
-                _mm256_mul_ps(v[2], v[2]),
-            )
-        }
     }
 }
 
