@@ -202,6 +202,37 @@ pub const SURVEY_EVERY: u64 = 8;
 /// See [`SURVEY_EVERY`].
 pub const SURVEY_MIN_PROFILES: usize = 2000;
 
+/// The survey's rounds ([`SURVEY_EVERY`]) over the slabs of `slabs`, those with slabs only,
+/// each with its stage name.
+fn survey_rounds(slabs: &BrickGrid) -> Vec<(&'static str, Vec<Brick>)> {
+    let mut rounds: [Vec<Brick>; 3] = Default::default();
+    for b in slabs.bricks() {
+        let z = b.coord[2];
+        // Away from the volume's ends first: the halves, then the multiples.
+        let r = if z % SURVEY_EVERY == SURVEY_EVERY / 2 {
+            0
+        } else if z.is_multiple_of(SURVEY_EVERY / 2) {
+            1
+        } else {
+            2
+        };
+        rounds[r].push(b);
+    }
+    // The first round with slabs is "survey" (a volume of fewer than five slabs has none
+    // halfway), the last "survey-rest".
+    rounds
+        .into_iter()
+        .enumerate()
+        .filter(|(_, b)| !b.is_empty())
+        .enumerate()
+        .map(|(k, (r, b))| match (k, r) {
+            (0, _) => ("survey", b),
+            (_, 2) => ("survey-rest", b),
+            _ => ("survey-more", b),
+        })
+        .collect()
+}
+
 /// A brick's detected candidates with their local hysteresis components (computed on the
 /// worker while the points are in cache): the checkpoint unit of phase 1b.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -264,19 +295,6 @@ pub fn step1(
         ],
         edges::halo(&params),
     );
-    let mut rounds: [Vec<Brick>; 3] = Default::default();
-    for b in slabs.bricks() {
-        let z = b.coord[2];
-        // Away from the volume's ends first: the halves, then the multiples.
-        let r = if z % SURVEY_EVERY == SURVEY_EVERY / 2 {
-            0
-        } else if z.is_multiple_of(SURVEY_EVERY / 2) {
-            1
-        } else {
-            2
-        };
-        rounds[r].push(b);
-    }
     let mut samples: Vec<BlurProfile> = Vec::new();
     let mut gradients = GradientHistogram::default();
     // The profiles are inverted on the driver's pool, a share of them (`estimate_blur_from`).
@@ -286,36 +304,19 @@ pub fn step1(
             .install(|| edges::estimate_blur_from(samples, &values, info.spacing))
     };
     let needs_blur = cfg.psf.is_none() && !cfg.paper_thresholds;
-    // The estimate from the profiles surveyed so far (how many), once made.
+    // The estimate from the profiles surveyed so far, once made.
     let mut blur = None;
-    // The first round with slabs is the stage "survey" (a volume of fewer than five slabs
-    // has none halfway), the last "survey-rest".
-    let rounds: Vec<(usize, Vec<Brick>)> = rounds
-        .into_iter()
-        .enumerate()
-        .filter(|(_, b)| !b.is_empty())
-        .collect();
-    let mut surveyed = false;
-    for (k, (r, bricks)) in rounds.into_iter().enumerate() {
-        let stage = match (k, r) {
-            (0, _) => "survey",
-            (_, 2) => "survey-rest",
-            _ => "survey-more",
-        };
-        if surveyed {
+    for (k, (stage, bricks)) in survey_rounds(&slabs).into_iter().enumerate() {
+        if k > 0 {
             if !needs_blur {
                 break;
             }
-            let est = match blur {
-                Some((n, est)) if n == samples.len() => est,
-                _ => estimate(&samples)?,
-            };
-            blur = Some((samples.len(), est));
+            let est = estimate(&samples)?;
             if est.0.is_some_and(|e| e.used >= SURVEY_MIN_PROFILES) {
+                blur = Some(est);
                 break;
             }
         }
-        surveyed = true;
         driver.map_some_bricks_saved(
             stage,
             SampleForm::Native,
@@ -351,8 +352,8 @@ pub fn step1(
         }
     } else {
         let (est, inverted) = match blur {
-            Some((n, est)) if n == samples.len() => est,
-            _ => estimate(&samples)?,
+            Some(b) => b,
+            None => estimate(&samples)?,
         };
         match est {
             Some(est) => {
@@ -1227,4 +1228,37 @@ pub fn mesh_iso_in(
         |brick, (core_final, piece)| sink.take(brick.index, &brick.core, &core_final, piece),
     )?;
     sink.finish(&info, MeshReport::default(), out, driver.progress())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The slab indices (`z` brick coordinates) of each round, with its stage.
+    fn rounds(slabs: u64) -> Vec<(&'static str, Vec<u64>)> {
+        let h = edges::SURVEY_SLAB as u64;
+        let grid = BrickGrid::new([8, 8, slabs * h], [8, 8, h], [2; 3]);
+        survey_rounds(&grid)
+            .into_iter()
+            .map(|(s, b)| (s, b.iter().map(|b| b.coord[2]).collect()))
+            .collect()
+    }
+
+    #[test]
+    fn the_survey_reads_an_eighth_away_from_the_ends_then_halfway_then_the_rest() {
+        assert_eq!(
+            rounds(15),
+            vec![
+                ("survey", vec![4, 12]),
+                ("survey-more", vec![0, 8]),
+                ("survey-rest", vec![1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14]),
+            ]
+        );
+        // Too few slabs for one halfway: the multiples come first, and are "survey".
+        assert_eq!(
+            rounds(3),
+            vec![("survey", vec![0]), ("survey-rest", vec![1, 2])]
+        );
+        assert_eq!(rounds(1), vec![("survey", vec![0])]);
+    }
 }
