@@ -117,13 +117,23 @@ fn bench(c: &mut Criterion) {
     let t_eval = fastest(&mut || {
         std::hint::black_box(implicit::evaluate(points.clone(), &volume, &params).labels());
     });
-    let r = regions::local_regions(&volume, &raw, &values, 3);
+    let r = regions::local_regions(&volume, &raw, &values, &material_values);
     let t_regions = fastest(&mut || {
-        std::hint::black_box(regions::local_regions(&volume, &raw, &values, 3));
+        std::hint::black_box(regions::local_regions(
+            &volume,
+            &raw,
+            &values,
+            &material_values,
+        ));
     });
     let bricks = vec![r];
     let resolved = regions::resolve(&grid, &bricks, &material_values);
-    let labels = regions::final_labels(&grid, &bricks, &resolved, &volume);
+    let labels = regions::final_labels(
+        &grid,
+        &bricks,
+        &regions::run_labels(&bricks, &resolved),
+        &volume,
+    );
     let lb = LabelBrick {
         extent: volume,
         labels,
@@ -163,7 +173,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| implicit::evaluate(points.clone(), &volume, &params).labels())
     });
     g.bench_function("local_regions", |b| {
-        b.iter(|| regions::local_regions(&volume, &raw, &values, 3))
+        b.iter(|| regions::local_regions(&volume, &raw, &values, &material_values))
     });
     g.bench_function("lazy+contour", |b| {
         b.iter(|| {

@@ -190,6 +190,15 @@ pub enum DataTermArg {
     Paper,
 }
 
+/// Which components of the labels are kept.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FloorArg {
+    /// Those the CT values support (ISO50's topology as the floor).
+    Values,
+    /// Every component the graph-cut makes (the method as published).
+    None,
+}
+
 #[derive(Debug, Args)]
 pub struct ExtractArgs {
     #[command(flatten)]
@@ -270,6 +279,9 @@ pub struct TuningArgs {
     /// Steps of the offset-point descent at most (each d/2).
     #[arg(long, default_value_t = crate::stage::offsets::DEFAULT_MAX_STEPS)]
     pub max_steps: u32,
+    /// Components of the labels to keep: those the values support, or all.
+    #[arg(long, value_enum, default_value = "values")]
+    pub floor: FloorArg,
 }
 
 /// A volume axis.

@@ -267,6 +267,8 @@ pub struct ExtractConfig {
     pub data_term: DataTerm,
     pub lambda: f64,
     pub max_steps: u32,
+    /// `--floor values`: unsupported components relabelled ([`crate::stage::topology`]).
+    pub value_floor: bool,
     /// `--work-dir`, `--resume`.
     pub work_dir: Option<PathBuf>,
     pub resume: bool,
@@ -424,6 +426,7 @@ impl ExtractConfig {
             },
             lambda: t.lambda,
             max_steps: t.max_steps,
+            value_floor: t.floor == crate::cli::FloorArg::Values,
             work_dir: None,
             resume: false,
         })
@@ -462,6 +465,10 @@ impl ExtractConfig {
         put("--data-term", format!("{:?}", self.data_term));
         put("--lambda", self.lambda.to_string());
         put("--max-steps", self.max_steps.to_string());
+        put(
+            "--floor",
+            if self.value_floor { "values" } else { "none" }.into(),
+        );
         p
     }
 }

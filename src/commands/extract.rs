@@ -209,6 +209,12 @@ fn finish(
             "ctmesh: warning: the mesh is empty (no interface between the materials was found)"
         );
     }
+    if m.floor.unsupported > 0 {
+        driver.progress().message(&format!(
+            "labels: {} of {} components not supported by the values, relabelled ({} grid points)",
+            m.floor.unsupported, m.floor.components, m.floor.points
+        ));
+    }
     driver.progress().message(&format!(
         "mesh: {} vertices, {} faces ({} grid points labelled by region, {} midpoint crossings, {} inconsistent crossings, {} pieces spilled to disk)",
         m.vertices, m.faces, m.region_points, m.midpoint_fallbacks, m.inconsistent_crossings, m.spilled_pieces

@@ -36,6 +36,7 @@ use crate::stage::implicit::{self, ImplicitParams, LazyImplicit, OrientedPoint};
 use crate::stage::iso::{self, IsoField};
 use crate::stage::offsets::{self, EdgeInput, OffsetParams, PackedOffset, Stop};
 use crate::stage::regions::{self, RegionBrick};
+use crate::stage::topology::{self, FloorReport};
 use crate::volume::Volume;
 use crate::volume::VolumeInfo;
 use crate::volume::writer::NrrdBrickWriter;
@@ -868,6 +869,8 @@ pub struct MeshReport {
     /// Grid points where no `f_j` was defined, labelled by their region.
     pub region_points: u64,
     pub regions: u64,
+    /// The component floor ([`crate::stage::topology`]).
+    pub floor: FloorReport,
     pub vertices: u64,
     pub faces: u64,
     pub midpoint_fallbacks: u64,
@@ -974,7 +977,12 @@ pub fn mesh_edges_in(
         |b: &BrickData, _: &mut ()| {
             let core = b.brick.core;
             let f = implicit::evaluate(oriented_points(res, &core.pad_by(reach)), &core, &iparams);
-            Ok::<_, ExtractError>(regions::local_regions(&core, &f.labels(), &b.values, n))
+            Ok::<_, ExtractError>(regions::local_regions(
+                &core,
+                &f.labels(),
+                &b.values,
+                &values,
+            ))
         },
         |_, r| {
             report.region_points += r.value_count.iter().sum::<u64>();
@@ -984,6 +992,17 @@ pub fn mesh_edges_in(
     )?;
     let resolved = regions::resolve(&grid, &regions, &values);
     report.regions = resolved.iter().map(|r| r.len() as u64).sum();
+    // Global: every component of the labels supported by the values (ISO50's topology as
+    // the floor).
+    let run_labels = regions::run_labels(&regions, &resolved);
+    drop(resolved);
+    let run_labels = if cfg.value_floor {
+        let (l, floor) = topology::floor(&grid, &regions, &run_labels, &values);
+        report.floor = floor;
+        l
+    } else {
+        run_labels
+    };
 
     // Phase 4: contour every brick, with phase 3's labels (undefined points taking their
     // region's) and f_j evaluated only where the contouring asks. The mesh pieces held in
@@ -1003,7 +1022,7 @@ pub fn mesh_edges_in(
         |b: Brick, scratch: &mut ContourScratch| {
             let core = b.core;
             let lext = contour::label_extent(&core).intersect(&grid.volume);
-            let labels = regions::final_labels(&grid, &regions, &resolved, &lext);
+            let labels = regions::final_labels(&grid, &regions, &run_labels, &lext);
             let core_final: Vec<u8> = core.points().map(|p| labels[lext.offset_of(p)]).collect();
             let fext = contour::field_extent(&core, dims);
             let field =

@@ -13,3 +13,4 @@ pub mod implicit;
 pub mod iso;
 pub mod offsets;
 pub mod regions;
+pub mod topology;

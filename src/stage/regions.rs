@@ -31,7 +31,7 @@ pub struct RunLabels {
     /// `row_start[r]..row_start[r + 1]`: the runs of row `r = y + ny·z` (core-relative).
     row_start: Vec<u32>,
     /// `(start x relative to the core, code)`; a run ends where the next one starts.
-    runs: Vec<(u32, u32)>,
+    pub(crate) runs: Vec<(u32, u32)>,
 }
 
 impl RunLabels {
@@ -55,9 +55,15 @@ impl RunLabels {
 
     /// The runs of core-relative row `(y, z)`.
     #[inline]
-    fn row(&self, y: usize, z: usize) -> &[(u32, u32)] {
+    pub(crate) fn row(&self, y: usize, z: usize) -> &[(u32, u32)] {
         let r = y + self.core.shape()[1] as usize * z;
         &self.runs[self.row_start[r] as usize..self.row_start[r + 1] as usize]
+    }
+
+    /// Index in [`RunLabels::len`]'s order of the first run of core-relative row `(y, z)`.
+    #[inline]
+    pub(crate) fn row_first(&self, y: usize, z: usize) -> usize {
+        self.row_start[y + self.core.shape()[1] as usize * z] as usize
     }
 
     /// The code at point `p` of the core.
@@ -73,13 +79,25 @@ impl RunLabels {
 /// and `b` (both covering `[0, len)`) overlap.
 #[inline]
 fn overlaps(a: &[(u32, u32)], b: &[(u32, u32)], len: u32, mut f: impl FnMut(u32, u32, u32)) {
+    overlapping_runs(a, b, len, |i, j, k| f(a[i].1, b[j].1, k));
+}
+
+/// Calls `f(i, j, length)` for every maximal x-interval on which run `a[i]` overlaps run
+/// `b[j]` (both rows covering `[0, len)`).
+#[inline]
+pub(crate) fn overlapping_runs(
+    a: &[(u32, u32)],
+    b: &[(u32, u32)],
+    len: u32,
+    mut f: impl FnMut(usize, usize, u32),
+) {
     let (mut i, mut j) = (0, 0);
     let mut x = 0;
     while i < a.len() && j < b.len() {
         let ea = a.get(i + 1).map_or(len, |r| r.0);
         let eb = b.get(j + 1).map_or(len, |r| r.0);
         let e = ea.min(eb);
-        f(a[i].1, b[j].1, e - x);
+        f(i, j, e - x);
         x = e;
         if ea == e {
             i += 1;
@@ -98,9 +116,43 @@ pub struct RegionBrick {
     /// `votes[c · n_materials + j]`: labelled 6-neighbours inside the core with label `j`.
     pub votes: Vec<u64>,
     pub value_sum: Vec<f64>,
+    /// Per component, the sum of its values' squares (the interior noise, [`super::topology`]).
+    pub value_sq: Vec<f64>,
     pub value_count: Vec<u64>,
     /// The core's labels, undefined points coded by component.
     pub labels: RunLabels,
+    /// Per run (in [`RunLabels`]' order), what its values say ([`RunValues`]).
+    pub run_values: Vec<RunValues>,
+}
+
+/// The values of one run: their range, and which materials are nearest to any of them (the
+/// labels ISO50 would give its points), for [`super::topology`]'s value support.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunValues {
+    pub lo: f32,
+    pub hi: f32,
+    /// Bit `j` (for `j < 31`): some value of the run is nearest material `j`; bit 31: nearest
+    /// some material from 31 up.
+    pub nearest: u32,
+}
+
+/// The [`RunValues::nearest`] bit of material `j`.
+#[inline]
+pub fn nearest_bit(j: usize) -> u32 {
+    1 << j.min(31)
+}
+
+/// The material whose value is nearest `v` (ties: the lower index): ISO50's label, the
+/// midpoints between adjacent material values being its thresholds.
+#[inline]
+pub fn nearest_material(v: f64, material_values: &[f64]) -> usize {
+    let mut best = 0;
+    for (j, m) in material_values.iter().enumerate().skip(1) {
+        if (v - m).abs() < (v - material_values[best]).abs() {
+            best = j;
+        }
+    }
+    best
 }
 
 impl RegionBrick {
@@ -108,18 +160,20 @@ impl RegionBrick {
     pub fn heap_bytes(&self) -> u64 {
         (self.votes.capacity() * 8
             + self.value_sum.capacity() * 8
-            + self.value_count.capacity() * 8) as u64
+            + self.value_sq.capacity() * 8
+            + self.value_count.capacity() * 8
+            + self.run_values.capacity() * std::mem::size_of::<RunValues>()) as u64
             + self.labels.heap_bytes()
     }
 }
 
-struct UnionFind(Vec<u32>);
+pub(crate) struct UnionFind(Vec<u32>);
 
 impl UnionFind {
-    fn new(n: usize) -> Self {
+    pub(crate) fn new(n: usize) -> Self {
         UnionFind((0..n as u32).collect())
     }
-    fn find(&mut self, mut x: u32) -> u32 {
+    pub(crate) fn find(&mut self, mut x: u32) -> u32 {
         while self.0[x as usize] != x {
             let p = self.0[x as usize];
             self.0[x as usize] = self.0[p as usize];
@@ -127,7 +181,7 @@ impl UnionFind {
         }
         x
     }
-    fn union(&mut self, a: u32, b: u32) {
+    pub(crate) fn union(&mut self, a: u32, b: u32) {
         let (a, b) = (self.find(a), self.find(b));
         // The smaller root wins, so the result does not depend on the order of unions.
         if a < b {
@@ -140,12 +194,14 @@ impl UnionFind {
 
 /// Components of the undefined points of a core (6-connected). `labels` and `values` are
 /// laid out over `core` (x fastest); `values` are summed per component in scan order.
+/// `material_values` are the materials' values, in order.
 pub fn local_regions(
     core: &Extent,
     labels: &[u8],
     values: &[f32],
-    n_materials: usize,
+    material_values: &[f64],
 ) -> RegionBrick {
+    let n_materials = material_values.len();
     let s = core.shape();
     let (sx, sy, sz) = (s[0] as usize, s[1] as usize, s[2] as usize);
     let n = sx * sy * sz;
@@ -207,6 +263,7 @@ pub fn local_regions(
     let m = n_materials;
     let mut votes = vec![0u64; n_comps as usize * m];
     let mut value_sum = vec![0f64; n_comps as usize];
+    let mut value_sq = vec![0f64; n_comps as usize];
     let mut value_count = vec![0u64; n_comps as usize];
     let vote = |votes: &mut [u64], c: u32, l: u32, k: u32| {
         if (l as usize) < m {
@@ -225,6 +282,7 @@ pub fn local_regions(
                 let x1 = here.get(i + 1).map_or(sx as u32, |r| r.0);
                 for &v in &values[r * sx + x0 as usize..r * sx + x1 as usize] {
                     value_sum[c] += v as f64;
+                    value_sq[c] += v as f64 * v as f64;
                 }
                 value_count[c] += (x1 - x0) as u64;
                 // Along x, the runs beside an undefined run are labelled (runs are maximal).
@@ -252,18 +310,59 @@ pub fn local_regions(
             }
         }
     }
+    let mut run_values = Vec::with_capacity(runs.len());
+    for r in 0..sy * sz {
+        let here = &runs[row(r)];
+        for (i, &(x0, _)) in here.iter().enumerate() {
+            let x1 = here.get(i + 1).map_or(sx as u32, |r| r.0);
+            let mut rv = RunValues {
+                lo: f32::INFINITY,
+                hi: f32::NEG_INFINITY,
+                nearest: 0,
+            };
+            for &v in &values[r * sx + x0 as usize..r * sx + x1 as usize] {
+                rv.lo = rv.lo.min(v);
+                rv.hi = rv.hi.max(v);
+                rv.nearest |= nearest_bit(nearest_material(v as f64, material_values));
+            }
+            run_values.push(rv);
+        }
+    }
     RegionBrick {
         core: *core,
         n_comps,
         votes,
         value_sum,
+        value_sq,
         value_count,
         labels: RunLabels {
             core: *core,
             row_start,
             runs,
         },
+        run_values,
     }
+}
+
+/// Every run's finished label (`[brick][run]`): its own, or its region's from `resolved`.
+pub fn run_labels(bricks: &[RegionBrick], resolved: &[Vec<u8>]) -> Vec<Vec<u8>> {
+    bricks
+        .iter()
+        .zip(resolved)
+        .map(|(b, res)| {
+            b.labels
+                .runs
+                .iter()
+                .map(|&(_, code)| {
+                    if code < COMPONENT {
+                        code as u8
+                    } else {
+                        res[(code - COMPONENT) as usize]
+                    }
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// The label of every component of every brick (`[brick][component]`), after uniting
@@ -385,12 +484,12 @@ pub fn resolve(grid: &BrickGrid, bricks: &[RegionBrick], material_values: &[f64]
 }
 
 /// The finished labels of the grid points of `ext` (which must lie in the volume), x
-/// fastest: each brick core's labels, undefined points taking their region's label from
-/// `resolved` (see [`resolve`]). Reads runs, not points, of every brick `ext` touches.
+/// fastest, from every run's label (`labels[brick][run]`: [`run_labels`], or the component
+/// floor's, [`super::topology::floor`]). Reads runs, not points, of every brick `ext` touches.
 pub fn final_labels(
     grid: &BrickGrid,
     bricks: &[RegionBrick],
-    resolved: &[Vec<u8>],
+    labels: &[Vec<u8>],
     ext: &Extent,
 ) -> Vec<u8> {
     debug_assert!(grid.volume.contains_extent(ext));
@@ -407,16 +506,14 @@ pub fn final_labels(
                     .labels
                     .row((y - c.min[1]) as usize, (z - c.min[2]) as usize);
                 let (lo, hi) = (x - c.min[0], ext.max[0].min(c.max[0]) - c.min[0]);
+                let first = b
+                    .labels
+                    .row_first((y - c.min[1]) as usize, (z - c.min[2]) as usize);
                 let mut i = row.partition_point(|r| r.0 as i64 <= lo) - 1;
                 let mut at = lo;
                 while at < hi {
                     let end = row.get(i + 1).map_or(hi, |r| (r.0 as i64).min(hi));
-                    let code = row[i].1;
-                    let l = if code < COMPONENT {
-                        code as u8
-                    } else {
-                        resolved[bi][(code - COMPONENT) as usize]
-                    };
+                    let l = labels[bi][first + i];
                     let len = (end - at) as usize;
                     out[k..k + len].fill(l);
                     k += len;
@@ -432,11 +529,11 @@ pub fn final_labels(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// Brute force over the whole volume: flood fill of undefined points, majority vote.
-    fn brute(dims: [u64; 3], labels: &[u8], values: &[f32], mv: &[f64]) -> Vec<u8> {
+    pub(crate) fn brute(dims: [u64; 3], labels: &[u8], values: &[f32], mv: &[f64]) -> Vec<u8> {
         let e = Extent::from_dims(dims);
         let n = labels.len();
         let mut out = labels.to_vec();
@@ -488,7 +585,7 @@ mod tests {
         out
     }
 
-    fn bricks_of(
+    pub(crate) fn bricks_of(
         dims: [u64; 3],
         core: [u64; 3],
         labels: &[u8],
@@ -510,7 +607,7 @@ mod tests {
                     .points()
                     .map(|p| values[whole.offset_of(p)])
                     .collect();
-                local_regions(&b.core, &l, &v, mv.len())
+                local_regions(&b.core, &l, &v, mv)
             })
             .collect();
         let res = resolve(&grid, &bricks, mv);
@@ -525,7 +622,12 @@ mod tests {
         mv: &[f64],
     ) -> Vec<u8> {
         let (grid, bricks, res) = bricks_of(dims, core, labels, values, mv);
-        final_labels(&grid, &bricks, &res, &Extent::from_dims(dims))
+        final_labels(
+            &grid,
+            &bricks,
+            &run_labels(&bricks, &res),
+            &Extent::from_dims(dims),
+        )
     }
 
     /// The components of one core point by point (scan-order numbering), with their
@@ -632,7 +734,7 @@ mod tests {
                     5 + shape[2] as i64,
                 ],
             );
-            let r = local_regions(&core, &labels, &values, 3);
+            let r = local_regions(&core, &labels, &values, &[0.0, 1.0, 2.0]);
             let (comp, n_comps, votes, sums, counts) = pointwise(shape, &labels, &values, 3);
             assert_eq!(r.n_comps, n_comps, "case {case}");
             assert_eq!(r.votes, votes, "case {case}");
@@ -724,7 +826,7 @@ mod tests {
             Extent::new([5, 0, 6], [6, 9, 7]),
             Extent::new([0, 4, 0], [11, 5, 7]),
         ] {
-            let got = final_labels(&grid, &bricks, &res, &ext);
+            let got = final_labels(&grid, &bricks, &run_labels(&bricks, &res), &ext);
             let exp: Vec<u8> = ext.points().map(|p| want[whole.offset_of(p)]).collect();
             assert_eq!(got, exp, "{ext:?}");
         }

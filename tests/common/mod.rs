@@ -1,6 +1,8 @@
 //! Shared helpers of the end-to-end tests: phantoms with truth, the binary, meshes.
 #![allow(dead_code)]
 
+pub mod figures;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
