@@ -110,6 +110,8 @@ pub struct EdgeReport {
     pub candidates: u64,
     pub kept: u64,
     pub offset_points: u64,
+    /// Edge-points moved onto the least-squares step through their profile.
+    pub refined: u64,
     pub stops_flat: u64,
     pub stops_reversed: u64,
     pub stops_stationary: u64,
@@ -593,7 +595,7 @@ pub fn edges_and_labels_in(
     let mut report = EdgeReport::default();
     let Step1 {
         grid,
-        points,
+        mut points,
         by_brick,
         params,
         spill_dir,
@@ -614,12 +616,14 @@ pub fn edges_and_labels_in(
         t_low,
         sigma: raw_sigma,
         noise: report.noise_scale * std::f64::consts::SQRT_2 * d,
+        materials: cfg.materials.iter().map(|m| (m.value, m.tol)).collect(),
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
     let mut offs: Spill<[PackedOffset; 2]> =
         Spill::new(spill_dir.as_deref(), "offsets", points.len()).map_err(spill_err)?;
     // The blur votes of the thin-part score (sorted before use, so their order is free).
     let mut votes: Vec<f64> = Vec::new();
+    let mut shifts = vec![0f32; points.len()];
     driver.map_bricks_saved(
         "offsets",
         SampleForm::F32,
@@ -645,11 +649,12 @@ pub fn edges_and_labels_in(
                 &oparams,
             ))
         },
-        |brick, o| {
+        |brick, (o, s)| {
             if raw_sigma.is_some() && cfg.psf.is_none() {
                 energy::votes(&o, &cfg.materials, &mut votes);
             }
-            for (&k, q) in by_brick[brick.index as usize].iter().zip(&o) {
+            for ((&k, q), &s) in by_brick[brick.index as usize].iter().zip(&o).zip(&s) {
+                shifts[k as usize] = s;
                 offs[k as usize] = q.map(|p| PackedOffset::pack(&p));
                 for p in q {
                     match p.stop {
@@ -664,6 +669,18 @@ pub fn edges_and_labels_in(
         },
     )?;
     report.offset_points = 2 * report.kept;
+    // Step edges onto their fitted steps (after every brick has read the points).
+    for (k, &s) in shifts.iter().enumerate() {
+        if s != 0.0 {
+            let e = &mut points[k];
+            let n = e.n;
+            for ((p, n), sp) in e.p.iter_mut().zip(n).zip(info.spacing) {
+                *p += s as f64 * n as f64 / sp;
+            }
+            report.refined += 1;
+        }
+    }
+    drop(shifts);
 
     // Global: the energy and α-expansion over the cut blocks — one unit of work.
     let store = units(work, "graphcut")?;

@@ -35,10 +35,22 @@
 //! explains `(P, A, b)` under the blur, and how the blur is known well enough for it, is the
 //! data term's business ([`super::energy`]).
 //!
-//! Where neither side of an edge-point is a ridge, the edge is a step, and its own profile
-//! gives the blur: `σ = (I(p + 3.5σ₀n) − I(p − 3.5σ₀n)) / (√(2π)·∂I/∂n(p))`
+//! **Where the edge is a step** (neither side a ridge), its own profile gives the blur:
+//! `σ = (I(p + 3.5σ₀n) − I(p − 3.5σ₀n)) / (√(2π)·∂I/∂n(p))`
 //! ([`OffsetPoint::step_sigma`], with `σ₀` the prior blur and the slope a central difference
-//! over `±d/10`).
+//! over `±d/10`) — and its position. Step 1 put the point at the maximum of `|g|` from three
+//! samples of a central-difference gradient: a second derivative of the data, whose noise
+//! on a reconstructed scan (ramp-filtered, 5–7 % of the contrast per voxel at I0 = 10³)
+//! scatters the points more than ISO50's level crossings. Here the whole profile across the
+//! edge, `I(p + t·n)` for `|t| ≤ 2.5σ + d` every `d/2` (Catmull-Rom), is fitted by the
+//! blurred step `b + Δ·Φ((t − t₀)/σ)` ([`StepFit`]: least squares, linearised in `t₀`,
+//! twice), and the point moves to `t₀`: the fit weighs every sample by what it says about
+//! the position, reads the levels `b`, `b + Δ` on the spot (so cupping and drift do not
+//! move it, as they move ISO50), and where those levels agree with two given materials'
+//! values within their own uncertainty takes those values instead. A profile the model does
+//! not fit (a second interface, a junction, a thin part within its reach) keeps the point
+//! where it was. Measured on FBP scans of an aluminium cylinder: median vertex error 0.126
+//! → 0.107 voxel at I0 = 10³, 0.042 → 0.032 at 10⁵ (ISO50: 0.102, 0.037).
 //!
 //! Fields between grid points are trilinear interpolations of grid values (METHOD.md
 //! notation): `I`, `g` (central differences, physical units), `∇|g|` (central differences
@@ -84,6 +96,8 @@ pub struct OffsetParams {
     pub sigma: Option<f64>,
     /// Standard deviation of the noise of one voxel (CT value); 0 for noise-free data.
     pub noise: f64,
+    /// The materials' values and tolerances, for the levels of a step ([`StepFit`]).
+    pub materials: Vec<(f64, f64)>,
 }
 
 impl OffsetParams {
@@ -727,32 +741,195 @@ fn step_sigma(f: &Fields, e: &EdgeInput, prm: &OffsetParams) -> Option<f32> {
     (s.is_finite() && s > 0.0).then_some(s as f32)
 }
 
-/// Both offset-points (`+n` side first) of every edge-point. `values` is laid out over
-/// `ext`, which must cover `core.pad_by(params.halo())` for edge-points in `core`.
+/// The least-squares blurred step through the profile across a step edge (module docs,
+/// "Where the edge is a step"): the samples `y_i = I(p + t_i·n)`, `t_i = (i − k)·h`, fitted
+/// by `b + Δ·Φ((t − t₀)/σ)` linearised about `t₀ = 0`,
+/// `b + Δ·Φ(t/σ) − (Δ·t₀)·φ(t/σ)/σ`: linear in `(b, Δ, Δ·t₀)`, so the fit is a fixed
+/// `3 × N` matrix applied to the samples, made once per blur.
+pub struct StepFit {
+    /// Rows of `(AᵀA)⁻¹Aᵀ`: `b`, `Δ`, `Δ·t₀`.
+    rows: [Vec<f64>; 3],
+    /// The model's columns at the samples: `1`, `Φ(t_i/σ)`, `−φ(t_i/σ)/σ`.
+    cols: [Vec<f64>; 3],
+    h: f64,
+    k: usize,
+    /// Standard errors of the levels `b` and `b + Δ` for samples of unit noise.
+    level_se: (f64, f64),
+}
+
+impl StepFit {
+    /// The fit for a blur `sigma` (physical) on a grid of interval `d`: samples every
+    /// [`STEP_FIT_STEP`]·`d` over `±(STEP_FIT_SIGMAS·σ + d)`.
+    pub fn new(sigma: f64, d: f64) -> Option<StepFit> {
+        let h = STEP_FIT_STEP * d;
+        let k = ((STEP_FIT_SIGMAS * sigma + d) / h).ceil() as usize;
+        let n = 2 * k + 1;
+        let t = |i: usize| (i as f64 - k as f64) * h;
+        let norm = 1.0 / (2.0 * std::f64::consts::PI).sqrt();
+        let cols: [Vec<f64>; 3] = [
+            vec![1.0; n],
+            (0..n)
+                .map(|i| 0.5 * (1.0 + erf(t(i) / (sigma * std::f64::consts::SQRT_2))))
+                .collect(),
+            (0..n)
+                .map(|i| -norm * (-0.5 * (t(i) / sigma).powi(2)).exp() / sigma)
+                .collect(),
+        ];
+        let mut ata = nalgebra::Matrix3::<f64>::zeros();
+        for a in 0..3 {
+            for b in 0..3 {
+                ata[(a, b)] = (0..n).map(|i| cols[a][i] * cols[b][i]).sum();
+            }
+        }
+        let inv = ata.try_inverse()?;
+        let rows = std::array::from_fn(|a| {
+            (0..n)
+                .map(|i| (0..3).map(|b| inv[(a, b)] * cols[b][i]).sum())
+                .collect()
+        });
+        let level_se = (
+            inv[(0, 0)].sqrt(),
+            (inv[(0, 0)] + 2.0 * inv[(0, 1)] + inv[(1, 1)]).sqrt(),
+        );
+        Some(StepFit {
+            rows,
+            cols,
+            h,
+            k,
+            level_se,
+        })
+    }
+
+    /// The shift `t₀` (physical, along `n`) of the step through the edge-point at `pos`
+    /// (normal `n`), iterated once about the first estimate; `None` where the profile is no
+    /// clean step (the fit's rms residual above [`STEP_FIT_RESIDUAL`] of its contrast) or
+    /// the shift is beyond [`STEP_FIT_MAX_SHIFT`]·`d`. Where the fitted levels lie within
+    /// [`STEP_FIT_LEVEL_SE`] standard errors of two given materials' values (nearest to
+    /// each), the shift is fitted again with those values as the levels: known levels make
+    /// a steadier position than levels read from the same noisy profile, and drifted ones
+    /// (cupping) are not taken.
+    pub fn shift(
+        &self,
+        f: &Fields,
+        pos: [f64; 3],
+        n: [f64; 3],
+        prm: &OffsetParams,
+        y: &mut Vec<f64>,
+    ) -> Option<f64> {
+        let sample = |t0: f64, y: &mut Vec<f64>| {
+            y.clear();
+            y.extend((0..2 * self.k + 1).map(|i| {
+                let t = t0 + (i as f64 - self.k as f64) * self.h;
+                let x: [f64; 3] = std::array::from_fn(|a| pos[a] + t * n[a] / prm.spacing[a]);
+                f.value_cubic(x)
+            }));
+        };
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(u, v)| u * v).sum::<f64>();
+        let within = |t0: f64| t0.abs() <= STEP_FIT_MAX_SHIFT * prm.d();
+        let (mut t0, mut levels, mut noise) = (0.0, (0.0, 0.0), 0.0);
+        for _ in 0..2 {
+            sample(t0, y);
+            let c: [f64; 3] = std::array::from_fn(|a| dot(&self.rows[a], y));
+            if c[1] == 0.0 || !c[1].is_finite() {
+                return None;
+            }
+            let rss: f64 = y
+                .iter()
+                .enumerate()
+                .map(|(i, v)| (v - c[0] - c[1] * self.cols[1][i] - c[2] * self.cols[2][i]).powi(2))
+                .sum();
+            if (rss / y.len() as f64).sqrt() > STEP_FIT_RESIDUAL * c[1].abs() {
+                return None;
+            }
+            noise = (rss / (y.len() - 3) as f64).sqrt();
+            t0 += c[2] / c[1];
+            if !within(t0) {
+                return None;
+            }
+            levels = (c[0], c[0] + c[1]);
+        }
+        let near = |v: f64, se: f64| {
+            prm.materials
+                .iter()
+                .copied()
+                .min_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()))
+                .filter(|m| (v - m.0).abs() <= STEP_FIT_LEVEL_SE * se * noise)
+        };
+        if let (Some(lo), Some(hi)) = (
+            near(levels.0, self.level_se.0),
+            near(levels.1, self.level_se.1),
+        ) && lo.0 != hi.0
+        {
+            // `y − lo − (hi − lo)·Φ = (hi − lo)·t₀·(−φ/σ)`: the shift column alone.
+            let den = dot(&self.cols[2], &self.cols[2]);
+            for _ in 0..2 {
+                sample(t0, y);
+                let r: f64 = y
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| self.cols[2][i] * (v - lo.0 - (hi.0 - lo.0) * self.cols[1][i]))
+                    .sum();
+                t0 += r / den / (hi.0 - lo.0);
+                if !within(t0) {
+                    return None;
+                }
+            }
+        }
+        Some(t0)
+    }
+}
+
+/// The step fit samples every this many `d`.
+const STEP_FIT_STEP: f64 = 0.5;
+/// ... over this many blur σ (plus a voxel) either side of the edge-point.
+const STEP_FIT_SIGMAS: f64 = 2.5;
+/// A profile whose rms residual from the fitted step exceeds this share of its contrast is
+/// no clean step (another interface, a junction, a thin part within reach).
+const STEP_FIT_RESIDUAL: f64 = 0.08;
+/// A fitted level is taken for a given material's value within this many of its standard
+/// errors (the fit's residual as the noise): closer than its own uncertainty, not drifted.
+const STEP_FIT_LEVEL_SE: f64 = 4.0;
+/// The fitted step lies at most this many `d` from the edge-point.
+const STEP_FIT_MAX_SHIFT: f64 = 0.75;
+
+/// Both offset-points (`+n` side first) of every edge-point, and where the edge is a step,
+/// the shift along `n` (physical) that puts the point on its fitted step ([`StepFit`]).
+/// `values` is laid out over `ext`, which must cover `core.pad_by(params.halo())` for
+/// edge-points in `core`.
 pub fn offsets(
     values: &[f32],
     ext: &Extent,
     edges: &[EdgeInput],
     params: &OffsetParams,
-) -> Vec<[OffsetPoint; 2]> {
+) -> (Vec<[OffsetPoint; 2]>, Vec<f32>) {
     let f = Fields::new(values, ext, params.spacing);
     let mut buf = Vec::new();
-    edges
+    let fit = params.sigma.and_then(|s| StepFit::new(s, params.d()));
+    let mut shifts = Vec::with_capacity(edges.len());
+    let pairs = edges
         .iter()
         .map(|e| {
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
             for q in pair.iter_mut() {
                 q.ridge = ridge_at(&f, q.pos, params, &mut buf);
             }
+            let mut shift = 0.0;
             if pair.iter().all(|q| q.ridge.is_none()) {
                 let s = step_sigma(&f, e, params);
                 for q in pair.iter_mut() {
                     q.step_sigma = s;
                 }
+                if let Some(fit) = &fit {
+                    shift = fit
+                        .shift(&f, e.pos, e.normal, params, &mut buf)
+                        .unwrap_or(0.0);
+                }
             }
+            shifts.push(shift as f32);
             pair
         })
-        .collect()
+        .collect();
+    (pairs, shifts)
 }
 
 #[cfg(test)]
@@ -815,6 +992,7 @@ mod tests {
             t_low: 10.0,
             sigma,
             noise: 0.0,
+            materials: Vec::new(),
         }
     }
 
@@ -940,7 +1118,7 @@ mod tests {
             normal: [1.0, 0.0, 0.0],
             gmag: (11000.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt())) as f32,
         };
-        let r = offsets(&v, &ext, &[e], &params(Some(sigma)));
+        let r = offsets(&v, &ext, &[e], &params(Some(sigma))).0;
         let [plus, minus] = r[0];
         assert!(
             plus.pos[0] > 8.3 + 2.0 && minus.pos[0] < 8.3 - 2.0,
@@ -982,7 +1160,7 @@ mod tests {
                     normal: [1.0, 0.0, 0.0],
                     gmag: 5000.0,
                 };
-                let [plus, minus] = offsets(&v, &ext, &[e], &params(Some(sigma)))[0];
+                let [plus, minus] = offsets(&v, &ext, &[e], &params(Some(sigma))).0[0];
                 assert!(plus.value < 0.7 * 30000.0, "the raw ridge is low: {plus:?}");
                 let r = plus.ridge.expect("a ridge");
                 let case = format!("width {width} at {a}: {r:?}");
