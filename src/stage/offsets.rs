@@ -879,6 +879,73 @@ impl StepFit {
     }
 }
 
+/// Where the profile is no blurred step of the expected width (the blur is wider or
+/// lopsided, as a cone-beam scan blurs faces far from its central plane along the axis):
+/// the crossing of the half level between the two sides' flat values, read at the
+/// offset-points (which descend as far as the edge is wide) and [`HALF_LEVEL_SAMPLES`]
+/// beyond them along `n` — or, where a descent ran out of steps on a long tail, the given
+/// material's value nearest that reading; the crossing nearest the edge-point within
+/// [`HALF_LEVEL_MAX_SHIFT`]·`d`, linear between samples `d/4` apart. This is ISO50 with
+/// the local levels.
+fn half_level(
+    f: &Fields,
+    e: &EdgeInput,
+    pair: &[OffsetPoint; 2],
+    prm: &OffsetParams,
+) -> Option<f64> {
+    let d = prm.d();
+    let at = |x: [f64; 3], t: f64| -> f64 {
+        f.value_cubic(std::array::from_fn(|a| {
+            x[a] + t * e.normal[a] / prm.spacing[a]
+        }))
+    };
+    let level = |q: &OffsetPoint, side: f64| -> f64 {
+        let local = (0..HALF_LEVEL_SAMPLES)
+            .map(|k| at(q.pos, side * k as f64 * 0.5 * d))
+            .sum::<f64>()
+            / HALF_LEVEL_SAMPLES as f64;
+        // A descent that ran out of steps before the flat stands on the edge's tail: its
+        // side's level is the given material's that the tail heads to.
+        match q.stop {
+            Stop::Capped => prm
+                .materials
+                .iter()
+                .map(|m| m.0)
+                .min_by(|a, b| (a - local).abs().total_cmp(&(b - local).abs()))
+                .unwrap_or(local),
+            _ => local,
+        }
+    };
+    let (hi, lo) = (level(&pair[0], 1.0), level(&pair[1], -1.0));
+    let half = 0.5 * (hi + lo);
+    if !(hi - lo).is_finite() || hi == lo {
+        return None;
+    }
+    let h = 0.25 * d;
+    let steps = (HALF_LEVEL_MAX_SHIFT / 0.25).round() as i64;
+    let g = |i: i64| at(e.pos, i as f64 * h) - half;
+    let g0 = g(0);
+    // Outward from the point, the first sign change on either side (the nearer wins).
+    let mut prev = [g0, g0];
+    for i in 1..=steps {
+        for (k, dir) in [1i64, -1].into_iter().enumerate() {
+            let v = g(dir * i);
+            if (v > 0.0) != (prev[k] > 0.0) {
+                let frac = prev[k] / (prev[k] - v);
+                return Some(dir as f64 * (i as f64 - 1.0 + frac) * h);
+            }
+            prev[k] = v;
+        }
+    }
+    None
+}
+
+/// Samples per side of the flat levels of [`half_level`] (`d/2` apart from the offset-point
+/// outward).
+const HALF_LEVEL_SAMPLES: usize = 3;
+/// The half-level crossing lies at most this many `d` from the edge-point.
+const HALF_LEVEL_MAX_SHIFT: f64 = 1.5;
+
 /// The step fit samples every this many `d`.
 const STEP_FIT_STEP: f64 = 0.5;
 /// ... over this many blur σ (plus a voxel) either side of the edge-point.
@@ -922,6 +989,7 @@ pub fn offsets(
                 if let Some(fit) = &fit {
                     shift = fit
                         .shift(&f, e.pos, e.normal, params, &mut buf)
+                        .or_else(|| half_level(&f, e, &pair, params))
                         .unwrap_or(0.0);
                 }
             }
@@ -1106,6 +1174,83 @@ mod tests {
         let dot: f64 = (0..3).map(|i| u[i] * r[i][1]).sum();
         assert!((dot.abs() - 1.0).abs() < 1e-9, "{u:?}");
         assert_eq!(principal_axis([[0.0; 3]; 3]).0, 0.0);
+    }
+
+    /// A tilted blurred step `lo + (hi − lo)·Φ(s/σ)`, `s` the signed distance to the plane
+    /// through `at` with normal `n`; its edge-point put `off` along `n` from the plane.
+    fn tilted_step(lo: f64, hi: f64, sigma: f64, off: f64) -> (Extent, Vec<f32>, EdgeInput) {
+        let ext = Extent::new([-10, -10, -10], [11, 11, 11]);
+        let n = normalize([0.3, -0.2, 0.93]);
+        let at = [0.27, -0.41, 0.13];
+        let v = volume(&ext, |x| {
+            let s: f64 = (0..3).map(|a| (x[a] - at[a]) * n[a]).sum();
+            lo + (hi - lo) * phi(s / sigma)
+        });
+        let e = EdgeInput {
+            pos: std::array::from_fn(|a| at[a] + off * n[a]),
+            normal: n,
+            gmag: ((hi - lo) / (sigma * (2.0 * std::f64::consts::PI).sqrt())) as f32,
+        };
+        (ext, v, e)
+    }
+
+    fn normalize(v: [f64; 3]) -> [f64; 3] {
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|c| c / l)
+    }
+
+    #[test]
+    fn a_step_edge_moves_onto_its_fitted_step_whatever_its_levels() {
+        let sigma = 1.1;
+        for (lo, hi, off) in [
+            (1000.0, 12000.0, 0.4),
+            (1000.0, 12000.0, -0.55),
+            // Levels drifted far from the given materials (cupping): read on the spot.
+            (2500.0, 9800.0, 0.3),
+            (12000.0, 1000.0, 0.2),
+        ] {
+            let (ext, v, e) = tilted_step(lo, hi, sigma, off);
+            let mut prm = params(Some(sigma));
+            prm.materials = vec![(1000.0, 3000.0), (12000.0, 3000.0)];
+            let (pairs, shifts) = offsets(&v, &ext, &[e], &prm);
+            assert!(pairs[0].iter().all(|q| q.ridge.is_none()));
+            let shift = shifts[0] as f64;
+            // Catmull-Rom samples of a trilinear field: within 0.01 voxel of the plane.
+            assert!(
+                (shift + off).abs() < 0.01,
+                "levels {lo}..{hi}, off {off}: shift {shift}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_wide_or_lopsided_step_takes_its_half_level_crossing() {
+        // Blurred three times wider than the fit assumes: the fit does not explain it, the
+        // half level between the flat sides does.
+        let (ext, v, e) = tilted_step(1000.0, 12000.0, 2.4, 0.6);
+        let f = Fields::new(&v, &ext, [1.0; 3]);
+        let prm = params(Some(0.8));
+        let fit = StepFit::new(0.8, 1.0).unwrap();
+        assert_eq!(fit.shift(&f, e.pos, e.normal, &prm, &mut Vec::new()), None);
+        let side = |s: f64| OffsetPoint {
+            pos: std::array::from_fn(|a| e.pos[a] + s * e.normal[a]),
+            value: 0.0,
+            gmag: 0.0,
+            ridge: None,
+            step_sigma: None,
+            steps: 8,
+            stop: Stop::Flat,
+        };
+        let t = half_level(&f, &e, &[side(8.5), side(-9.0)], &prm).unwrap();
+        assert!((t + 0.6).abs() < 0.02, "{t}");
+        // A descent that ran out on the tail reads the given material instead.
+        let mut near = [side(3.0), side(-3.0)];
+        near[1].stop = Stop::Capped;
+        let mut prm = prm;
+        prm.materials = vec![(1000.0, 500.0), (12000.0, 500.0)];
+        let t = half_level(&f, &e, &near, &prm).unwrap();
+        let free = half_level(&f, &e, &[side(3.0), side(-3.0)], &params(Some(0.8))).unwrap();
+        assert!((t + 0.6).abs() < (free + 0.6).abs(), "{t} vs {free}");
     }
 
     #[test]

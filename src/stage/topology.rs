@@ -43,7 +43,7 @@ use crate::grid::{BrickGrid, global_index};
 /// material value for a thin part's support.
 pub const SUPPORT_NOISE: f64 = 5.0;
 /// ... and this share of the contrast between the two materials.
-pub const SUPPORT_CONTRAST: f64 = 0.1;
+pub const SUPPORT_CONTRAST: f64 = 0.25;
 /// Interior points a component needs for a noise of its own.
 pub const MIN_INTERIOR: u64 = 64;
 

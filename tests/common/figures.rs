@@ -109,17 +109,6 @@ pub fn figures(scene: &Scene, mesh: &Mesh, truth_components: &[usize]) -> Figure
             .any(|&t| at(t * voxel) == front && at(-t * voxel) == back)
         {
             right += area2;
-        } else if std::env::var("CTMESH_DEBUG_FACES").is_ok() {
-            eprintln!(
-                "wrong face at {:.2?} n {:.2?} labels {}|{} truth {}|{} d {:.3}",
-                c,
-                n.map(|v| v / area2),
-                mesh.front[k],
-                mesh.back[k],
-                at(0.5 * voxel),
-                at(-0.5 * voxel),
-                scene.distance_to_interface(c)
-            );
         }
     }
     let mut d: Vec<f64> = mesh

@@ -1,0 +1,300 @@
+//! `ctmesh extract` on reconstructed scans: the fixtures of `tests/data/scans/` were made by
+//! `scripts/simulate-scan.py` (RTK: forward projection of a phantom with a polychromatic
+//! beam, scatter, detector blur and Poisson noise, then filtered back-projection or FDK), so
+//! their noise is ramp-filtered and correlated, stronger in dense material and along
+//! streaks, and their artefacts are a reconstruction's (cupping, metal streaks, cone-beam
+//! bands, the field of view). The materials are given right (the truth's flags); the edge
+//! method must be at least as good as ISO50 on every figure, and right in absolute terms.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::ctmesh;
+use common::figures::{Figures, figures, truth_components};
+use ctmesh::mesh::read_ply;
+use ctmesh::phantom::Truth;
+
+#[derive(serde::Deserialize)]
+struct Fixture {
+    name: String,
+    file: String,
+    truth: String,
+}
+
+fn data() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/scans")
+}
+
+fn fixtures() -> Vec<Fixture> {
+    let text = std::fs::read_to_string(data().join("fixtures.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn run(volume: &Path, truth: &Truth, out: &Path, extra: &[&str]) -> ctmesh::mesh::Mesh {
+    let mut args: Vec<String> = vec!["extract".into(), volume.display().to_string()];
+    args.extend(truth.flags.split_whitespace().map(String::from));
+    args.extend(["-o".into(), out.display().to_string(), "-q".into()]);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let (code, err) = match std::env::var("CTMESH_BIN") {
+        // Development: another build of ctmesh, e.g. an earlier commit's.
+        Ok(bin) => {
+            let o = std::process::Command::new(bin)
+                .args(&args)
+                .output()
+                .unwrap();
+            (
+                o.status.code().unwrap_or(-1),
+                String::from_utf8_lossy(&o.stderr).into_owned(),
+            )
+        }
+        Err(_) => {
+            let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+            let (code, _, err) = ctmesh(&refs);
+            (code, err)
+        }
+    };
+    assert_eq!(code, 0, "{}: {err}", volume.display());
+    read_ply(out).unwrap()
+}
+
+/// Edge and ISO50 figures of every fixture.
+fn measure() -> Vec<(String, Figures, Figures)> {
+    let dir = tempfile::tempdir().unwrap();
+    fixtures()
+        .into_iter()
+        .map(|f| {
+            let truth = Truth::read(&data().join(&f.truth)).unwrap();
+            let volume = data().join(&f.file);
+            let comps = truth_components(&truth.scene, 2);
+            let edge = run(&volume, &truth, &dir.path().join("edge.ply"), &[]);
+            let iso = run(
+                &volume,
+                &truth,
+                &dir.path().join("iso.ply"),
+                &["--method", "iso"],
+            );
+            let e = figures(&truth.scene, &edge, &comps);
+            let i = figures(&truth.scene, &iso, &comps);
+            eprintln!("{:<28} edge {}", f.name, e.row());
+            eprintln!("{:<28} iso  {}", "", i.row());
+            (f.name, e, i)
+        })
+        .collect()
+}
+
+/// Where the edge method does not yet reach a bar (issue 15 is open on these): the bound it
+/// holds now, so that it cannot get worse unseen. Every figure not listed must reach the
+/// bar: components no further from the truth than ISO50's, spurious area at most 1 % (or
+/// ISO50's, where ISO50 is worse), label accuracy at least 98 % (or ISO50's), median vertex
+/// error at most ISO50's.
+struct Open {
+    name: &'static str,
+    components: Option<usize>,
+    spurious: Option<f64>,
+    labels: Option<f64>,
+    median: Option<f64>,
+}
+
+const fn open(name: &'static str) -> Open {
+    Open {
+        name,
+        components: None,
+        spurious: None,
+        labels: None,
+        median: None,
+    }
+}
+
+const OPEN: &[Open] = &[
+    // Noise at I0 ≤ 10⁴: the edge-points scatter more than ISO50's crossings.
+    Open {
+        median: Some(0.150),
+        ..open("ctl_air_plastic_i0_1e3")
+    },
+    Open {
+        median: Some(0.076),
+        ..open("ctl_air_plastic_i0_1e4")
+    },
+    Open {
+        median: Some(0.044),
+        ..open("ctl_air_plastic_i0_1e5")
+    },
+    Open {
+        median: Some(0.118),
+        ..open("ctl_air_al_i0_1e3")
+    },
+    Open {
+        median: Some(0.048),
+        ..open("ctl_air_al_i0_1e4")
+    },
+    // A box's sharp edges: dual contouring of ISO50's crossings keeps them sharper.
+    Open {
+        spurious: Some(0.02),
+        labels: Some(0.95),
+        median: Some(0.225),
+        ..open("ctl_plastic_al_i0_1e3")
+    },
+    Open {
+        median: Some(0.076),
+        ..open("ctl_plastic_al_i0_1e4")
+    },
+    Open {
+        median: Some(0.036),
+        ..open("ctl_plastic_al_i0_1e5")
+    },
+    // Metal streaks: edge-points along the streaks.
+    Open {
+        components: Some(22),
+        spurious: Some(0.33),
+        labels: Some(0.61),
+        median: Some(0.245),
+        ..open("steel_in_plastic")
+    },
+    Open {
+        spurious: Some(0.06),
+        labels: Some(0.92),
+        ..open("steel_in_al")
+    },
+    Open {
+        labels: Some(0.99),
+        median: Some(0.050),
+        ..open("cone_al_block")
+    },
+    Open {
+        spurious: Some(0.05),
+        labels: Some(0.92),
+        ..open("cone_steel_al_poly")
+    },
+    // Thin walls next to thin gaps, a thin shell, wires: surfaces at the gradient maxima
+    // make thin parts too thick (issue 16's thickness correction).
+    Open {
+        components: Some(26),
+        spurious: Some(0.07),
+        labels: Some(0.79),
+        median: Some(0.33),
+        ..open("thin_fins")
+    },
+    Open {
+        labels: Some(0.71),
+        ..open("thin_fins_tight")
+    },
+    Open {
+        median: Some(0.49),
+        ..open("thin_shell")
+    },
+    Open {
+        median: Some(0.195),
+        ..open("wire")
+    },
+];
+
+#[test]
+fn on_reconstructed_scans_the_edge_method_reaches_iso50s_figures_or_holds_its_open_bound() {
+    let rows = measure();
+    assert!(
+        rows.len() >= 18,
+        "expected the fixture set, got {}",
+        rows.len()
+    );
+    let none = open("");
+    let mut failures = Vec::new();
+    for (name, e, i) in &rows {
+        let o = OPEN.iter().find(|o| o.name == name).unwrap_or(&none);
+        let comps = o.components.unwrap_or(i.component_error());
+        if e.component_error() > comps {
+            failures.push(format!(
+                "{name}: components {:?} (ISO50 {:?}, bound {comps})",
+                e.components, i.components
+            ));
+        }
+        let spurious = o.spurious.unwrap_or(0.01_f64.max(i.spurious));
+        if e.spurious > spurious {
+            failures.push(format!(
+                "{name}: spurious {:.2} % (ISO50 {:.2} %, bound {:.2} %)",
+                100.0 * e.spurious,
+                100.0 * i.spurious,
+                100.0 * spurious
+            ));
+        }
+        let labels = o.labels.unwrap_or(0.98_f64.min(i.label_accuracy));
+        if e.label_accuracy < labels {
+            failures.push(format!(
+                "{name}: label accuracy {:.2} % (ISO50 {:.2} %, bound {:.2} %)",
+                100.0 * e.label_accuracy,
+                100.0 * i.label_accuracy,
+                100.0 * labels
+            ));
+        }
+        let median = o.median.unwrap_or(i.median);
+        if e.median > median {
+            failures.push(format!(
+                "{name}: median error {:.3} (ISO50 {:.3}, bound {median:.3})",
+                e.median, i.median
+            ));
+        }
+        // A bound that ISO50's own figure meets is no longer open.
+        if o.median.is_some_and(|_| e.median <= i.median) {
+            failures.push(format!(
+                "{name}: median {:.3} now reaches ISO50's {:.3}: close the bound",
+                e.median, i.median
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Development: the figures of the volumes named in `CTMESH_SCANS` (space-separated NRRD
+/// paths, each with its truth beside it), with extra flags from `CTMESH_FLAGS`.
+#[test]
+#[ignore]
+fn figures_of_named_scans() {
+    let dir = tempfile::tempdir().unwrap();
+    let extra: Vec<String> = std::env::var("CTMESH_FLAGS")
+        .unwrap_or_default()
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+    for v in std::env::var("CTMESH_SCANS")
+        .unwrap_or_default()
+        .split_whitespace()
+    {
+        let volume = PathBuf::from(v);
+        let truth = Truth::read(&volume.with_extension("truth.json")).unwrap();
+        let comps = truth_components(&truth.scene, 2);
+        let ep = dir.path().join("ep.ply");
+        let mut with_points = extra.clone();
+        let eps = ep.display().to_string();
+        with_points.extend(["--edge-points", eps.as_str()]);
+        let edge = run(&volume, &truth, &dir.path().join("edge.ply"), &with_points);
+        let pts = ctmesh::mesh::points::read_points(&ep).unwrap();
+        let mut d: Vec<f64> = pts
+            .iter()
+            .filter(|p| p.label_plus != p.label_minus)
+            .map(|p| truth.scene.distance_to_interface(p.pos.map(f64::from)))
+            .collect();
+        d.sort_by(f64::total_cmp);
+        eprintln!(
+            "edge-points: {} with two labels, median distance {:.3}",
+            d.len(),
+            d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
+        );
+        let iso = run(
+            &volume,
+            &truth,
+            &dir.path().join("iso.ply"),
+            &["--method", "iso"],
+        );
+        eprintln!(
+            "{:<28} edge {}",
+            volume.file_name().unwrap().to_string_lossy(),
+            figures(&truth.scene, &edge, &comps).row()
+        );
+        eprintln!(
+            "{:<28} iso  {}",
+            "",
+            figures(&truth.scene, &iso, &comps).row()
+        );
+    }
+}
