@@ -801,7 +801,8 @@ impl StepFit {
     }
 
     /// The shift `t₀` (physical, along `n`) of the step through the edge-point at `pos`
-    /// (normal `n`), iterated once about the first estimate; `None` where the profile is no
+    /// (normal `n`), iterated about the first estimate until a step is below
+    /// [`STEP_FIT_SETTLED`] (twice at most); `None` where the profile is no
     /// clean step (the fit's rms residual above [`STEP_FIT_RESIDUAL`] of its contrast) or
     /// the shift is beyond [`STEP_FIT_MAX_SHIFT`]·`d`. Where the fitted levels lie within
     /// [`STEP_FIT_LEVEL_SE`] standard errors of two given materials' values (nearest to
@@ -842,11 +843,16 @@ impl StepFit {
                 return None;
             }
             noise = (rss / (y.len() - 3) as f64).sqrt();
-            t0 += c[2] / c[1];
+            let dt = c[2] / c[1];
+            t0 += dt;
             if !within(t0) {
                 return None;
             }
             levels = (c[0], c[0] + c[1]);
+            // The linearisation's error is second order in the step: small enough now.
+            if dt.abs() <= STEP_FIT_SETTLED * prm.d() {
+                break;
+            }
         }
         let near = |v: f64, se: f64| {
             prm.materials
@@ -862,7 +868,8 @@ impl StepFit {
         {
             // `y − lo − (hi − lo)·Φ = (hi − lo)·t₀·(−φ/σ)`: the shift column alone.
             let den = dot(&self.cols[2], &self.cols[2]);
-            for _ in 0..2 {
+            // From the free fit's position, one step is second-order close.
+            {
                 sample(t0, y);
                 let r: f64 = y
                     .iter()
@@ -956,6 +963,9 @@ const STEP_FIT_RESIDUAL: f64 = 0.08;
 /// A fitted level is taken for a given material's value within this many of its standard
 /// errors (the fit's residual as the noise): closer than its own uncertainty, not drifted.
 const STEP_FIT_LEVEL_SE: f64 = 4.0;
+/// A fit step below this many `d` ends the iteration (the next would move the point by
+/// its square, under a hundredth of a voxel).
+const STEP_FIT_SETTLED: f64 = 0.1;
 /// The fitted step lies at most this many `d` from the edge-point.
 const STEP_FIT_MAX_SHIFT: f64 = 0.75;
 
