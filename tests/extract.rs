@@ -3,6 +3,7 @@
 
 mod common;
 
+use common::figures::{face, inside_volume};
 use common::*;
 use ctmesh::mesh::check;
 
@@ -96,33 +97,18 @@ fn output_bytes_do_not_depend_on_brick_size_or_threads() {
 /// two sides (sampled one voxel in front of and behind each face's centroid).
 fn spurious_area(case: &Case, mesh: &ctmesh::mesh::Mesh) -> f64 {
     let (mut bad, mut total) = (0.0, 0.0);
-    for (k, f) in mesh.faces.iter().enumerate() {
-        let v: Vec<[f64; 3]> = f
-            .iter()
-            .map(|&i| mesh.vertices[i as usize].map(f64::from))
-            .collect();
-        let e1: [f64; 3] = std::array::from_fn(|a| v[1][a] - v[0][a]);
-        let e2: [f64; 3] = std::array::from_fn(|a| v[2][a] - v[0][a]);
-        let n = [
-            e1[1] * e2[2] - e1[2] * e2[1],
-            e1[2] * e2[0] - e1[0] * e2[2],
-            e1[0] * e2[1] - e1[1] * e2[0],
-        ];
-        let area2 = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-        if area2 == 0.0 {
-            continue;
-        }
-        let c: [f64; 3] = std::array::from_fn(|a| (v[0][a] + v[1][a] + v[2][a]) / 3.0);
-        if (0..3).any(|a| c[a] < 0.0 || c[a] > (case.scene.size[a] - 1) as f64) {
+    for k in 0..mesh.faces.len() {
+        let Some(f) = face(mesh, k) else { continue };
+        if !inside_volume(&case.scene, f.centroid) {
             continue; // the volume's outer cap
         }
         let at = |s: f64| {
             case.scene
-                .material_at(std::array::from_fn(|a| c[a] + s * n[a] / area2))
+                .material_at(std::array::from_fn(|a| f.centroid[a] + s * f.normal[a]))
         };
-        total += area2;
+        total += f.area;
         if at(1.0) != mesh.front[k] as usize || at(-1.0) != mesh.back[k] as usize {
-            bad += area2;
+            bad += f.area;
         }
     }
     bad / total

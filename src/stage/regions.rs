@@ -11,7 +11,9 @@
 //! unites the regions of face-adjacent bricks through the runs of their facing rows and
 //! decides every region's label; [`final_labels`] reads the finished labels of any box
 //! from the bricks' runs. Everything works on runs, not points: a core is mostly one
-//! undefined region, and its runs are few. Component numbering (scan order of a component's
+//! undefined region, and its runs are few. Each run also carries what its values say
+//! ([`RunValues`]: their range, the materials nearest to them) and each region the sums of
+//! its values and their squares, for the component floor ([`super::topology`]). Component numbering (scan order of a component's
 //! first point) is a pure function of the core's labels.
 
 use crate::grid::{BrickGrid, Extent};

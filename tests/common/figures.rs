@@ -57,7 +57,35 @@ impl Figures {
     }
 }
 
-fn inside_volume(scene: &Scene, x: [f64; 3]) -> bool {
+/// A face's centroid, unit normal (from back into front) and area.
+pub struct Face {
+    pub centroid: [f64; 3],
+    pub normal: [f64; 3],
+    pub area: f64,
+}
+
+/// Face `k` of `mesh`; `None` for a face of zero area.
+pub fn face(mesh: &Mesh, k: usize) -> Option<Face> {
+    let v: Vec<[f64; 3]> = mesh.faces[k]
+        .iter()
+        .map(|&i| mesh.vertices[i as usize].map(f64::from))
+        .collect();
+    let e1: [f64; 3] = std::array::from_fn(|a| v[1][a] - v[0][a]);
+    let e2: [f64; 3] = std::array::from_fn(|a| v[2][a] - v[0][a]);
+    let n = [
+        e1[1] * e2[2] - e1[2] * e2[1],
+        e1[2] * e2[0] - e1[0] * e2[2],
+        e1[0] * e2[1] - e1[1] * e2[0],
+    ];
+    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    (len > 0.0).then(|| Face {
+        centroid: std::array::from_fn(|a| (v[0][a] + v[1][a] + v[2][a]) / 3.0),
+        normal: n.map(|c| c / len),
+        area: 0.5 * len,
+    })
+}
+
+pub fn inside_volume(scene: &Scene, x: [f64; 3]) -> bool {
     (0..3).all(|a| {
         let lo = scene.origin[a];
         let hi = scene.origin[a] + (scene.size[a] - 1) as f64 * scene.spacing[a];
@@ -78,37 +106,29 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 pub fn figures(scene: &Scene, mesh: &Mesh, truth_components: &[usize]) -> Figures {
     let voxel = scene.spacing.iter().cloned().fold(f64::INFINITY, f64::min);
     let (mut spurious, mut right, mut total) = (0.0, 0.0, 0.0);
-    for (k, f) in mesh.faces.iter().enumerate() {
-        let v: Vec<[f64; 3]> = f
-            .iter()
-            .map(|&i| mesh.vertices[i as usize].map(f64::from))
-            .collect();
-        let e1: [f64; 3] = std::array::from_fn(|a| v[1][a] - v[0][a]);
-        let e2: [f64; 3] = std::array::from_fn(|a| v[2][a] - v[0][a]);
-        let n = [
-            e1[1] * e2[2] - e1[2] * e2[1],
-            e1[2] * e2[0] - e1[0] * e2[2],
-            e1[0] * e2[1] - e1[1] * e2[0],
-        ];
-        let area2 = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-        if area2 == 0.0 {
+    for k in 0..mesh.faces.len() {
+        let Some(Face {
+            centroid: c,
+            normal: n,
+            area,
+        }) = face(mesh, k)
+        else {
             continue;
-        }
-        let c: [f64; 3] = std::array::from_fn(|a| (v[0][a] + v[1][a] + v[2][a]) / 3.0);
+        };
         if !inside_volume(scene, c) {
             continue; // the volume's outer cap
         }
-        total += area2;
+        total += area;
         if scene.distance_to_interface(c) > voxel {
-            spurious += area2;
+            spurious += area;
         }
-        let at = |s: f64| scene.material_at(std::array::from_fn(|a| c[a] + s * n[a] / area2));
+        let at = |s: f64| scene.material_at(std::array::from_fn(|a| c[a] + s * n[a]));
         let (front, back) = (mesh.front[k] as usize, mesh.back[k] as usize);
         if LABEL_REACH
             .iter()
             .any(|&t| at(t * voxel) == front && at(-t * voxel) == back)
         {
-            right += area2;
+            right += area;
         }
     }
     let mut d: Vec<f64> = mesh
