@@ -49,8 +49,12 @@
 //! move it, as they move ISO50), and where those levels agree with two given materials'
 //! values within their own uncertainty takes those values instead. A profile the model does
 //! not fit (a second interface, a junction, a thin part within its reach) keeps the point
-//! where it was. Measured on FBP scans of an aluminium cylinder: median vertex error 0.126
-//! → 0.107 voxel at I0 = 10³, 0.042 → 0.032 at 10⁵ (ISO50: 0.102, 0.037).
+//! where it was; one whose blur is wider or lopsided than the fit assumes (a cone-beam
+//! scan's faces far from its central plane) takes the crossing of the half level between
+//! its flat sides (`half_level`). Measured on an FBP scan of an aluminium cylinder at
+//! I0 = 10⁵, median vertex error 0.042 → 0.033 voxel (ISO50 0.037); on the cupping phantom
+//! 0.082 → 0.024 (ISO50 0.076); on a cone-beam block, 0.047 (ISO50 0.046) where the
+//! gradient maxima sat a voxel inside its far faces.
 //!
 //! Fields between grid points are trilinear interpolations of grid values (METHOD.md
 //! notation): `I`, `g` (central differences, physical units), `∇|g|` (central differences

@@ -15,9 +15,12 @@
 //!   (METHOD.md, "Thin parts"): with `k` the material of the component `C` borders most,
 //!   the extreme value of `C` toward `m_j` lies beyond `m_k` by at least
 //!   [`SUPPORT_NOISE`] times the noise of that neighbour's interior and [`SUPPORT_CONTRAST`]
-//!   of the contrast `|m_j − m_k|`. A 0.8-voxel fin under a blur of 1.6 voxels still peaks
-//!   at 20 % of its contrast; five deviations of the noise are not reached by the
-//!   extremes of a pocket of noise.
+//!   of the contrast `|m_j − m_k|`. Five deviations of the noise are not reached by the
+//!   extremes of a pocket of noise; a quarter of the contrast is above the bands a
+//!   cone-beam reconstruction leaves in the air beside flat faces (15 % on the test scans)
+//!   and below the peak of a 0.8-voxel fin under a blur of one voxel (32 %). A part that
+//!   peaks lower (the same fin under a blur of 1.6 voxels, 20 %) is left to what the
+//!   values show, as ISO50 leaves it.
 //!
 //! The noise of a component is the standard deviation of the values of its *interior*: its
 //! grid points where no `f_j` is defined, more than the implicit functions' reach from every
