@@ -317,16 +317,32 @@ pub fn local_regions(
         let here = &runs[row(r)];
         for (i, &(x0, _)) in here.iter().enumerate() {
             let x1 = here.get(i + 1).map_or(sx as u32, |r| r.0);
+            let vals = &values[r * sx + x0 as usize..r * sx + x1 as usize];
             let mut rv = RunValues {
                 lo: f32::INFINITY,
                 hi: f32::NEG_INFINITY,
                 nearest: 0,
             };
-            for &v in &values[r * sx + x0 as usize..r * sx + x1 as usize] {
+            let mut nan = false;
+            for &v in vals {
                 rv.lo = rv.lo.min(v);
                 rv.hi = rv.hi.max(v);
-                rv.nearest |= nearest_bit(nearest_material(v as f64, material_values));
+                nan |= v.is_nan();
             }
+            // The values nearest one material form an interval: a run whose extremes share
+            // it has no other (most runs, inside a material); the others are read point by
+            // point.
+            let (a, b) = (
+                nearest_material(rv.lo as f64, material_values),
+                nearest_material(rv.hi as f64, material_values),
+            );
+            rv.nearest = if a == b && !nan {
+                nearest_bit(a)
+            } else {
+                vals.iter().fold(0, |m, &v| {
+                    m | nearest_bit(nearest_material(v as f64, material_values))
+                })
+            };
             run_values.push(rv);
         }
     }
@@ -736,7 +752,29 @@ pub(crate) mod tests {
                     5 + shape[2] as i64,
                 ],
             );
-            let r = local_regions(&core, &labels, &values, &[0.0, 1.0, 2.0]);
+            let mv = [0.0, 150.0, 300.0];
+            let r = local_regions(&core, &labels, &values, &mv);
+            // Each run's range and nearest materials, point by point.
+            for z in 0..shape[2] {
+                for y in 0..shape[1] {
+                    let row = r.labels.row(y, z);
+                    for (i, run) in row.iter().enumerate() {
+                        let end = row.get(i + 1).map_or(shape[0] as u32, |n| n.0);
+                        let at = (y + shape[1] * z) * shape[0];
+                        let vals = &values[at + run.0 as usize..at + end as usize];
+                        let rv = r.run_values[r.labels.row_first(y, z) + i];
+                        let mask = vals
+                            .iter()
+                            .fold(0, |m, &v| m | nearest_bit(nearest_material(v as f64, &mv)));
+                        assert_eq!(rv.nearest, mask, "case {case}");
+                        assert_eq!(rv.lo, vals.iter().cloned().fold(f32::INFINITY, f32::min));
+                        assert_eq!(
+                            rv.hi,
+                            vals.iter().cloned().fold(f32::NEG_INFINITY, f32::max)
+                        );
+                    }
+                }
+            }
             let (comp, n_comps, votes, sums, counts) = pointwise(shape, &labels, &values, 3);
             assert_eq!(r.n_comps, n_comps, "case {case}");
             assert_eq!(r.votes, votes, "case {case}");
