@@ -58,6 +58,24 @@ fn run(volume: &Path, truth: &Truth, out: &Path, extra: &[&str]) -> ctmesh::mesh
     read_ply(out).unwrap()
 }
 
+/// The edge method's figures (with `extra` flags) and ISO50's on one scan, printed.
+fn compare(
+    name: &str,
+    volume: &Path,
+    truth: &Truth,
+    dir: &Path,
+    extra: &[&str],
+) -> (Figures, Figures) {
+    let comps = truth_components(&truth.scene, 2);
+    let edge = run(volume, truth, &dir.join("edge.ply"), extra);
+    let iso = run(volume, truth, &dir.join("iso.ply"), &["--method", "iso"]);
+    let e = figures(&truth.scene, &edge, &comps);
+    let i = figures(&truth.scene, &iso, &comps);
+    eprintln!("{name:<28} edge {}", e.row());
+    eprintln!("{:<28} iso  {}", "", i.row());
+    (e, i)
+}
+
 /// Edge and ISO50 figures of every fixture.
 fn measure() -> Vec<(String, Figures, Figures)> {
     let dir = tempfile::tempdir().unwrap();
@@ -65,19 +83,7 @@ fn measure() -> Vec<(String, Figures, Figures)> {
         .into_iter()
         .map(|f| {
             let truth = Truth::read(&data().join(&f.truth)).unwrap();
-            let volume = data().join(&f.file);
-            let comps = truth_components(&truth.scene, 2);
-            let edge = run(&volume, &truth, &dir.path().join("edge.ply"), &[]);
-            let iso = run(
-                &volume,
-                &truth,
-                &dir.path().join("iso.ply"),
-                &["--method", "iso"],
-            );
-            let e = figures(&truth.scene, &edge, &comps);
-            let i = figures(&truth.scene, &iso, &comps);
-            eprintln!("{:<28} edge {}", f.name, e.row());
-            eprintln!("{:<28} iso  {}", "", i.row());
+            let (e, i) = compare(&f.name, &data().join(&f.file), &truth, dir.path(), &[]);
             (f.name, e, i)
         })
         .collect()
@@ -262,39 +268,23 @@ fn figures_of_named_scans() {
     {
         let volume = PathBuf::from(v);
         let truth = Truth::read(&volume.with_extension("truth.json")).unwrap();
-        let comps = truth_components(&truth.scene, 2);
         let ep = dir.path().join("ep.ply");
-        let mut with_points = extra.clone();
         let eps = ep.display().to_string();
+        let mut with_points = extra.clone();
         with_points.extend(["--edge-points", eps.as_str()]);
-        let edge = run(&volume, &truth, &dir.path().join("edge.ply"), &with_points);
-        let pts = ctmesh::mesh::points::read_points(&ep).unwrap();
-        let mut d: Vec<f64> = pts
+        let name = volume.file_name().unwrap().to_string_lossy();
+        compare(&name, &volume, &truth, dir.path(), &with_points);
+        let mut d: Vec<f64> = ctmesh::mesh::points::read_points(&ep)
+            .unwrap()
             .iter()
             .filter(|p| p.label_plus != p.label_minus)
             .map(|p| truth.scene.distance_to_interface(p.pos.map(f64::from)))
             .collect();
         d.sort_by(f64::total_cmp);
         eprintln!(
-            "edge-points: {} with two labels, median distance {:.3}",
+            "  edge-points: {} with two labels, median distance {:.3}",
             d.len(),
             d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
-        );
-        let iso = run(
-            &volume,
-            &truth,
-            &dir.path().join("iso.ply"),
-            &["--method", "iso"],
-        );
-        eprintln!(
-            "{:<28} edge {}",
-            volume.file_name().unwrap().to_string_lossy(),
-            figures(&truth.scene, &edge, &comps).row()
-        );
-        eprintln!(
-            "{:<28} iso  {}",
-            "",
-            figures(&truth.scene, &iso, &comps).row()
         );
     }
 }

@@ -616,7 +616,7 @@ pub fn edges_and_labels_in(
         t_low,
         sigma: raw_sigma,
         noise: report.noise_scale * std::f64::consts::SQRT_2 * d,
-        materials: cfg.materials.iter().map(|m| (m.value, m.tol)).collect(),
+        material_values: cfg.materials.iter().map(|m| m.value).collect(),
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
     let mut offs: Spill<[PackedOffset; 2]> =

@@ -62,6 +62,7 @@
 //! Catmull-Rom.
 
 use crate::grid::Extent;
+use crate::stage::regions::nearest_material;
 
 /// Steps of the descent at most (each `d/2`): four voxels of travel.
 pub const DEFAULT_MAX_STEPS: u32 = 8;
@@ -100,8 +101,8 @@ pub struct OffsetParams {
     pub sigma: Option<f64>,
     /// Standard deviation of the noise of one voxel (CT value); 0 for noise-free data.
     pub noise: f64,
-    /// The materials' values and tolerances, for the levels of a step ([`StepFit`]).
-    pub materials: Vec<(f64, f64)>,
+    /// The materials' values, for the levels of a step ([`StepFit`]).
+    pub material_values: Vec<f64>,
 }
 
 impl OffsetParams {
@@ -379,6 +380,12 @@ impl<'a> Fields<'a> {
             acc += wz * plane;
         }
         acc
+    }
+
+    /// `I(x + t·n)` by Catmull-Rom, for a unit direction `n` and a distance `t` (physical;
+    /// `x` in voxel units).
+    pub fn value_along(&self, x: [f64; 3], n: [f64; 3], t: f64) -> f64 {
+        self.value_cubic(std::array::from_fn(|a| x[a] + t * n[a] / self.spacing[a]))
     }
 
     /// The Hessian of `I` at `x` (physical units): trilinear interpolation of second
@@ -733,10 +740,7 @@ fn ridge_at(f: &Fields, q: [f64; 3], prm: &OffsetParams, buf: &mut Vec<f64>) -> 
 /// The blur (physical) of the step profile through the edge-point `e`.
 fn step_sigma(f: &Fields, e: &EdgeInput, prm: &OffsetParams) -> Option<f32> {
     let sigma = prm.sigma?;
-    let at = |t: f64| -> f64 {
-        let x: [f64; 3] = std::array::from_fn(|a| e.pos[a] + t * e.normal[a] / prm.spacing[a]);
-        f.value_cubic(x)
-    };
+    let at = |t: f64| f.value_along(e.pos, e.normal, t);
     let h = STEP_SLOPE * prm.d();
     let slope = (at(h) - at(-h)) / (2.0 * h);
     let reach = STEP_REACH_SIGMAS * sigma;
@@ -823,11 +827,10 @@ impl StepFit {
     ) -> Option<f64> {
         let sample = |t0: f64, y: &mut Vec<f64>| {
             y.clear();
-            y.extend((0..2 * self.k + 1).map(|i| {
-                let t = t0 + (i as f64 - self.k as f64) * self.h;
-                let x: [f64; 3] = std::array::from_fn(|a| pos[a] + t * n[a] / prm.spacing[a]);
-                f.value_cubic(x)
-            }));
+            y.extend(
+                (0..2 * self.k + 1)
+                    .map(|i| f.value_along(pos, n, t0 + (i as f64 - self.k as f64) * self.h)),
+            );
         };
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(u, v)| u * v).sum::<f64>();
         let within = |t0: f64| t0.abs() <= STEP_FIT_MAX_SHIFT * prm.d();
@@ -859,31 +862,25 @@ impl StepFit {
             }
         }
         let near = |v: f64, se: f64| {
-            prm.materials
-                .iter()
-                .copied()
-                .min_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()))
-                .filter(|m| (v - m.0).abs() <= STEP_FIT_LEVEL_SE * se * noise)
+            nearest_value(v, &prm.material_values)
+                .filter(|m| (v - m).abs() <= STEP_FIT_LEVEL_SE * se * noise)
         };
         if let (Some(lo), Some(hi)) = (
             near(levels.0, self.level_se.0),
             near(levels.1, self.level_se.1),
-        ) && lo.0 != hi.0
+        ) && lo != hi
         {
-            // `y − lo − (hi − lo)·Φ = (hi − lo)·t₀·(−φ/σ)`: the shift column alone.
-            let den = dot(&self.cols[2], &self.cols[2]);
-            // From the free fit's position, one step is second-order close.
-            {
-                sample(t0, y);
-                let r: f64 = y
-                    .iter()
-                    .enumerate()
-                    .map(|(i, v)| self.cols[2][i] * (v - lo.0 - (hi.0 - lo.0) * self.cols[1][i]))
-                    .sum();
-                t0 += r / den / (hi.0 - lo.0);
-                if !within(t0) {
-                    return None;
-                }
+            // `y − lo − (hi − lo)·Φ = (hi − lo)·t₀·(−φ/σ)`: the shift column alone. From the
+            // free fit's position one step is second-order close.
+            sample(t0, y);
+            let r: f64 = y
+                .iter()
+                .enumerate()
+                .map(|(i, v)| self.cols[2][i] * (v - lo - (hi - lo) * self.cols[1][i]))
+                .sum();
+            t0 += r / dot(&self.cols[2], &self.cols[2]) / (hi - lo);
+            if !within(t0) {
+                return None;
             }
         }
         Some(t0)
@@ -905,11 +902,7 @@ fn half_level(
     prm: &OffsetParams,
 ) -> Option<f64> {
     let d = prm.d();
-    let at = |x: [f64; 3], t: f64| -> f64 {
-        f.value_cubic(std::array::from_fn(|a| {
-            x[a] + t * e.normal[a] / prm.spacing[a]
-        }))
-    };
+    let at = |x: [f64; 3], t: f64| f.value_along(x, e.normal, t);
     let level = |q: &OffsetPoint, side: f64| -> f64 {
         let local = (0..HALF_LEVEL_SAMPLES)
             .map(|k| at(q.pos, side * k as f64 * 0.5 * d))
@@ -918,12 +911,7 @@ fn half_level(
         // A descent that ran out of steps before the flat stands on the edge's tail: its
         // side's level is the given material's that the tail heads to.
         match q.stop {
-            Stop::Capped => prm
-                .materials
-                .iter()
-                .map(|m| m.0)
-                .min_by(|a, b| (a - local).abs().total_cmp(&(b - local).abs()))
-                .unwrap_or(local),
+            Stop::Capped => nearest_value(local, &prm.material_values).unwrap_or(local),
             _ => local,
         }
     };
@@ -949,6 +937,11 @@ fn half_level(
         }
     }
     None
+}
+
+/// The value among `values` nearest `v` (ISO50's choice: [`nearest_material`]).
+fn nearest_value(v: f64, values: &[f64]) -> Option<f64> {
+    values.get(nearest_material(v, values)).copied()
 }
 
 /// Samples per side of the flat levels of [`half_level`] (`d/2` apart from the offset-point
@@ -1074,7 +1067,7 @@ mod tests {
             t_low: 10.0,
             sigma,
             noise: 0.0,
-            materials: Vec::new(),
+            material_values: Vec::new(),
         }
     }
 
@@ -1225,7 +1218,7 @@ mod tests {
         ] {
             let (ext, v, e) = tilted_step(lo, hi, sigma, off);
             let mut prm = params(Some(sigma));
-            prm.materials = vec![(1000.0, 3000.0), (12000.0, 3000.0)];
+            prm.material_values = vec![1000.0, 12000.0];
             let (pairs, shifts) = offsets(&v, &ext, &[e], &prm);
             assert!(pairs[0].iter().all(|q| q.ridge.is_none()));
             let shift = shifts[0] as f64;
@@ -1261,7 +1254,7 @@ mod tests {
         let mut near = [side(3.0), side(-3.0)];
         near[1].stop = Stop::Capped;
         let mut prm = prm;
-        prm.materials = vec![(1000.0, 500.0), (12000.0, 500.0)];
+        prm.material_values = vec![1000.0, 12000.0];
         let t = half_level(&f, &e, &near, &prm).unwrap();
         let free = half_level(&f, &e, &[side(3.0), side(-3.0)], &params(Some(0.8))).unwrap();
         assert!((t + 0.6).abs() < (free + 0.6).abs(), "{t} vs {free}");

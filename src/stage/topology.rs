@@ -327,8 +327,8 @@ pub fn floor(
         // The neighbour of another label it shares the most faces with.
         let best = nb
             .iter()
-            .filter(|(n, _)| group_label[groups.find(*n) as usize] != mine)
-            .map(|&(n, k)| (n, k))
+            .copied()
+            .filter(|&(n, _)| group_label[groups.find(n) as usize] != mine)
             .max_by(|a, b| {
                 a.1.cmp(&b.1)
                     .then(comps[b.0 as usize].first.cmp(&comps[a.0 as usize].first))
@@ -347,8 +347,7 @@ pub fn floor(
         report.unsupported += 1;
         report.points += me.points;
         // Join the neighbour's group: its label wins.
-        let (gc, gn) = (groups.find(c), groups.find(n));
-        groups.union(gc, gn);
+        groups.union(c, n);
         let root = groups.find(c);
         group_label[root as usize] = k_label;
     }

@@ -31,10 +31,6 @@ pub struct Figures {
 }
 
 impl Figures {
-    pub fn components_right(&self) -> bool {
-        self.components.iter().all(|(m, t)| m == t)
-    }
-
     /// Sum over materials of `|mesh − truth|` components.
     pub fn component_error(&self) -> usize {
         self.components.iter().map(|(m, t)| m.abs_diff(*t)).sum()
