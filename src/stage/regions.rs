@@ -550,6 +550,17 @@ pub fn final_labels(
 pub(crate) mod tests {
     use super::*;
 
+    /// A small linear congruential generator for the tests' random volumes.
+    pub(crate) fn lcg(seed: u64) -> impl FnMut() -> u32 {
+        let mut s = seed;
+        move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 33) as u32
+        }
+    }
+
     /// Brute force over the whole volume: flood fill of undefined points, majority vote.
     pub(crate) fn brute(dims: [u64; 3], labels: &[u8], values: &[f32], mv: &[f64]) -> Vec<u8> {
         let e = Extent::from_dims(dims);
@@ -721,13 +732,7 @@ pub(crate) mod tests {
 
     #[test]
     fn runs_give_the_components_votes_and_sums_of_a_point_by_point_fill() {
-        let mut s = 7u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 33) as u32
-        };
+        let mut rnd = lcg(7);
         for case in 0..80 {
             let shape = [1 + case % 9, 1 + (case / 3) % 7, 1 + (case / 5) % 6];
             let n = shape[0] * shape[1] * shape[2];
@@ -797,13 +802,7 @@ pub(crate) mod tests {
 
     #[test]
     fn bricked_regions_equal_a_global_flood_fill_on_random_volumes() {
-        let mut s = 99u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 33) as u32
-        };
+        let mut rnd = lcg(99);
         let mv = [100.0, 500.0, 900.0];
         for case in 0..60 {
             let dims = [
@@ -839,13 +838,7 @@ pub(crate) mod tests {
     fn final_labels_of_any_box_are_those_of_the_whole_volume() {
         let dims = [11u64, 9, 7];
         let n = 11 * 9 * 7;
-        let mut s = 3u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 33) as u32
-        };
+        let mut rnd = lcg(3);
         let labels: Vec<u8> = (0..n)
             .map(|_| {
                 if rnd() % 10 < 3 {

@@ -370,7 +370,7 @@ pub fn floor(
 mod tests {
     use super::*;
     use crate::grid::Extent;
-    use crate::stage::regions::tests::{bricks_of, brute};
+    use crate::stage::regions::tests::{bricks_of, brute, lcg};
     use crate::stage::regions::{UNDEFINED, final_labels, nearest_material, run_labels};
 
     const MV: [f64; 3] = [1000.0, 5000.0, 9000.0];
@@ -511,13 +511,7 @@ mod tests {
 
     #[test]
     fn the_bricked_floor_equals_a_global_flood_fill_on_random_volumes() {
-        let mut s = 5u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 33) as u32
-        };
+        let mut rnd = lcg(5);
         let mut removed = 0;
         for case in 0..60 {
             let dims = [
@@ -546,7 +540,7 @@ mod tests {
                 .zip(&raw)
                 .map(|(p, &l)| {
                     let home = if p[0] < dims[0] as i64 / 2 { 0 } else { 1 };
-                    let m = if l == UNDEFINED || rnd() % 4 > 0 {
+                    let m = if l == UNDEFINED || !rnd().is_multiple_of(4) {
                         home
                     } else {
                         l as usize
