@@ -190,7 +190,14 @@ fn blocked_graph_cut_against_the_whole_graph_and_spilled_arrays() {
     };
     let voxels: Vec<u64> = r.points.iter().map(|e| e.index).collect();
     let normals: Vec<[f64; 3]> = r.points.iter().map(|e| e.n.map(f64::from)).collect();
-    let positions: Vec<[f64; 3]> = r.points.iter().map(|e| e.p).collect();
+    // The positions the graph-cut saw: before the thin parts' faces were placed.
+    let mut positions: Vec<[f64; 3]> = r.points.iter().map(|e| e.p).collect();
+    for &(k, s) in &r.thin_shifts {
+        let (p, n) = (&mut positions[k as usize], r.points[k as usize].n);
+        for a in 0..3 {
+            p[a] -= s as f64 * n[a] as f64;
+        }
+    }
     let which = Neighbours::AlongSurface {
         positions: &positions,
         spacing: [1.0; 3],

@@ -151,10 +151,9 @@ const OPEN: &[Open] = &[
     },
     // Metal streaks: edge-points along the streaks.
     Open {
-        components: Some(22),
-        spurious: Some(0.33),
-        labels: Some(0.61),
-        median: Some(0.245),
+        components: Some(20),
+        labels: Some(0.72),
+        median: Some(0.175),
         ..open("steel_in_plastic")
     },
     Open {
@@ -172,25 +171,25 @@ const OPEN: &[Open] = &[
         labels: Some(0.92),
         ..open("cone_steel_al_poly")
     },
-    // Thin walls next to thin gaps, a thin shell, wires: surfaces at the gradient maxima
-    // make thin parts too thick (issue 16's thickness correction).
+    // Thin walls next to thin gaps, a thin shell, wires: parts under a voxel cannot be held
+    // by labels on the grid, and the implicit functions average a thin part's two faces
+    // and bias curved ones outward (issue 16).
     Open {
-        components: Some(26),
-        spurious: Some(0.07),
-        labels: Some(0.79),
-        median: Some(0.33),
+        components: Some(16),
+        spurious: Some(0.035),
+        median: Some(0.32),
         ..open("thin_fins")
     },
     Open {
-        labels: Some(0.71),
+        labels: Some(0.77),
         ..open("thin_fins_tight")
     },
     Open {
-        median: Some(0.49),
+        median: Some(0.16),
         ..open("thin_shell")
     },
     Open {
-        median: Some(0.195),
+        median: Some(0.185),
         ..open("wire")
     },
 ];

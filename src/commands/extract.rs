@@ -78,7 +78,7 @@ fn run_job(
                 );
             }
             driver.progress().message(&format!(
-                "edges: blur {} ({}), thresholds {:.4} / {:.4}, {} candidates, {} kept, {} moved onto their fitted step; offsets: {} capped of {}; graph: {} edges, {} components, {} rounds, {} labels changed by the graph-cut (energy {:.6e} to {:.6e}; {} cut blocks, {} sweeps, {} block solves)",
+                "edges: blur {} ({}), thresholds {:.4} / {:.4}, {} candidates, {} kept, {} moved onto their fitted step, {} onto a thin part's face; offsets: {} capped of {}; graph: {} edges, {} components, {} rounds, {} labels changed by the graph-cut (energy {:.6e} to {:.6e}; {} cut blocks, {} sweeps, {} block solves)",
                 r.report.sigma_voxels.map_or("-".to_string(), |s| format!("{s:.3} voxels")),
                 r.report.sigma_source,
                 r.report.t_high,
@@ -86,6 +86,7 @@ fn run_job(
                 r.report.candidates,
                 r.report.kept,
                 r.report.refined,
+                r.report.thin_placed,
                 r.report.stops_capped,
                 r.report.offset_points,
                 r.report.graph_edges,

@@ -31,7 +31,7 @@ const MAGIC: &[u8; 8] = b"CTMESHCK";
 /// job folder of another format is refused by its manifest. 2: the edges unit carries the
 /// local hysteresis components, the survey's units are slabs, the graph-cut unit its
 /// cut-block figures. 3: the survey's units carry blur profiles, not inverted.
-pub const FORMAT_VERSION: u32 = 4;
+pub const FORMAT_VERSION: u32 = 5;
 
 /// zstd level: fast, still 3–5× on edge-points and labels.
 const LEVEL: i32 = 1;

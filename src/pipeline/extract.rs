@@ -112,6 +112,8 @@ pub struct EdgeReport {
     pub offset_points: u64,
     /// Edge-points moved onto the least-squares step through their profile.
     pub refined: u64,
+    /// Edge-points moved onto the face of the thin part beside them.
+    pub thin_placed: u64,
     pub stops_flat: u64,
     pub stops_reversed: u64,
     pub stops_stationary: u64,
@@ -141,6 +143,10 @@ pub struct EdgeResult {
     /// Per point, its two offset-points (`[+n side, −n side]`, see [`PackedOffset::unpack`]).
     pub offsets: Spill<[PackedOffset; 2]>,
     pub labels: Vec<[u8; 2]>,
+    /// The points moved onto a thin part's face after the graph-cut, with the shift along
+    /// their normal (physical): `points` hold the moved positions, the graph-cut saw them
+    /// before.
+    pub thin_shifts: Vec<(u32, f32)>,
     pub report: EdgeReport,
 }
 
@@ -150,6 +156,7 @@ impl EdgeResult {
         self.points.heap_bytes()
             + self.offsets.heap_bytes()
             + (self.labels.capacity() * 2) as u64
+            + (self.thin_shifts.capacity() * 8) as u64
             + self
                 .by_brick
                 .iter()
@@ -624,6 +631,7 @@ pub fn edges_and_labels_in(
     // The blur votes of the thin-part score (sorted before use, so their order is free).
     let mut votes: Vec<f64> = Vec::new();
     let mut shifts = vec![0f32; points.len()];
+    let mut centres = vec![[f32::NAN; 2]; points.len()];
     driver.map_bricks_saved(
         "offsets",
         SampleForm::F32,
@@ -649,12 +657,14 @@ pub fn edges_and_labels_in(
                 &oparams,
             ))
         },
-        |brick, (o, s)| {
+        |brick, o: offsets::Offsets| {
             if raw_sigma.is_some() && cfg.psf.is_none() {
-                energy::votes(&o, &cfg.materials, &mut votes);
+                energy::votes(&o.pairs, &cfg.materials, &mut votes);
             }
-            for ((&k, q), &s) in by_brick[brick.index as usize].iter().zip(&o).zip(&s) {
+            let ks = &by_brick[brick.index as usize];
+            for (((&k, q), &s), &c) in ks.iter().zip(&o.pairs).zip(&o.shifts).zip(&o.centres) {
                 shifts[k as usize] = s;
+                centres[k as usize] = c;
                 offs[k as usize] = q.map(|p| PackedOffset::pack(&p));
                 for p in q {
                     match p.stop {
@@ -732,12 +742,41 @@ pub fn edges_and_labels_in(
     report.sweeps = unit.sweeps;
     report.block_solves = unit.block_solves;
     let labels = unit.labels;
+    // Edges beside thin parts onto the parts' faces, now that their materials are known.
+    let mut thin_shifts = Vec::new();
+    for (k, c) in centres.iter().enumerate() {
+        let l = labels[k];
+        if l[0] == l[1] {
+            continue;
+        }
+        let pair = offs[k].map(|q| q.unpack());
+        let shift = (0..2).find_map(|s| {
+            let other = 1 - s;
+            let ridge = pair[s].ridge?;
+            if pair[other].ridge.is_some() {
+                return None;
+            }
+            let values = [l[s], l[other]].map(|m| cfg.materials[m as usize].value);
+            offsets::thin_shift(&ridge, c[s], values, d)
+        });
+        if let Some(s) = shift.map(|s| s as f32) {
+            let e = &mut points[k];
+            let n = e.n;
+            for ((p, n), sp) in e.p.iter_mut().zip(n).zip(info.spacing) {
+                *p += s as f64 * n as f64 / sp;
+            }
+            thin_shifts.push((k as u32, s));
+        }
+    }
+    report.thin_placed = thin_shifts.len() as u64;
+    drop(centres);
     Ok(EdgeResult {
         grid,
         points,
         by_brick,
         offsets: offs,
         labels,
+        thin_shifts,
         report,
     })
 }

@@ -35,6 +35,15 @@
 //! explains `(P, A, b)` under the blur, and how the blur is known well enough for it, is the
 //! data term's business ([`super::energy`]).
 //!
+//! **A thin part's faces.** Its blur pushes the maxima of `|g|` apart, to about `±σ` from
+//! its middle whatever its width, so Step 1 puts both faces of a part thinner than the blur
+//! too far out. Where a ridge's axis runs along the edge's normal (a face, not a rim), the
+//! distance from the edge-point to the fitted middle is kept ([`Offsets::centres`]); once
+//! the graph-cut has named the part's material and the other side's, [`thin_shift`] puts the
+//! point half the part's width `w = A/(v_part − b)` from the middle (at least half a voxel:
+//! the labels live on the grid). On a cone-beam scan of a hollow aluminium sphere with a
+//! 1.5-voxel wall, median vertex error 0.47 → 0.15 voxel.
+//!
 //! **Where the edge is a step** (neither side a ridge), its own profile gives the blur:
 //! `σ = (I(p + 3.5σ₀n) − I(p − 3.5σ₀n)) / (√(2π)·∂I/∂n(p))`
 //! ([`OffsetPoint::step_sigma`], with `σ₀` the prior blur and the slope a central difference
@@ -684,7 +693,12 @@ fn fit_gaussian(y: &[f64], h: f64, start: (f64, f64)) -> Option<(f64, f64, f64, 
 
 /// The ridge or valley of a thin part across `q`, if `q` stands on one (see the module
 /// docs). `buf` is scratch.
-fn ridge_at(f: &Fields, q: [f64; 3], prm: &OffsetParams, buf: &mut Vec<f64>) -> Option<Ridge> {
+fn ridge_at(
+    f: &Fields,
+    q: [f64; 3],
+    prm: &OffsetParams,
+    buf: &mut Vec<f64>,
+) -> Option<(Ridge, Axis)> {
     prm.sigma?;
     let (lambda, u) = principal_axis(f.hessian(q));
     if lambda.is_nan() || lambda == 0.0 {
@@ -725,16 +739,32 @@ fn ridge_at(f: &Fields, q: [f64; 3], prm: &OffsetParams, buf: &mut Vec<f64>) -> 
     let span = &y[end_l..=end_r];
     let rough_area = span.iter().map(|v| v - yl.min(yr)).sum::<f64>() * h;
     let width = (rough_area / (rough * (2.0 * std::f64::consts::PI).sqrt())).max(h);
-    let (base, area, _, tau) = fit_gaussian(span, h, ((top - end_l) as f64 * h, width))?;
+    let (base, area, t0, tau) = fit_gaussian(span, h, ((top - end_l) as f64 * h, width))?;
     let height = area / (tau * (2.0 * std::f64::consts::PI).sqrt());
     if !(area > 0.0 && height > RIDGE_NOISE * prm.noise && tau > h && tau < prm.ridge_reach()) {
         return None;
     }
-    Some(Ridge {
-        peak: (sgn * height) as f32,
-        area: (sgn * area) as f32,
-        base: (sgn * base) as f32,
-    })
+    // The fitted centre, `t` along `u` from `q`.
+    let t = end_l as f64 * h + t0 - k as f64 * h;
+    Some((
+        Ridge {
+            peak: (sgn * height) as f32,
+            area: (sgn * area) as f32,
+            base: (sgn * base) as f32,
+        },
+        Axis {
+            centre: std::array::from_fn(|a| q[a] + t * u[a] / prm.spacing[a]),
+            dir: u,
+        },
+    ))
+}
+
+/// Where a ridge's fitted middle lies (voxel units) and the axis across the part
+/// (physical unit vector).
+#[derive(Clone, Copy, Debug)]
+struct Axis {
+    centre: [f64; 3],
+    dir: [f64; 3],
 }
 
 /// The blur (physical) of the step profile through the edge-point `e`.
@@ -975,18 +1005,29 @@ pub fn offsets(
     ext: &Extent,
     edges: &[EdgeInput],
     params: &OffsetParams,
-) -> (Vec<[OffsetPoint; 2]>, Vec<f32>) {
+) -> Offsets {
     let f = Fields::new(values, ext, params.spacing);
     let mut buf = Vec::new();
     let fit = params.sigma.and_then(|s| StepFit::new(s, params.d()));
     let mut shifts = Vec::with_capacity(edges.len());
+    let mut centres = Vec::with_capacity(edges.len());
     let pairs = edges
         .iter()
         .map(|e| {
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
-            for q in pair.iter_mut() {
-                q.ridge = ridge_at(&f, q.pos, params, &mut buf);
+            let mut centre = [f32::NAN; 2];
+            for (q, c) in pair.iter_mut().zip(centre.iter_mut()) {
+                let r = ridge_at(&f, q.pos, params, &mut buf);
+                q.ridge = r.map(|r| r.0);
+                if let Some((_, axis)) = r
+                    && dot3(axis.dir, e.normal).abs() >= THIN_AXIS_COS
+                {
+                    *c = (0..3)
+                        .map(|a| (axis.centre[a] - e.pos[a]) * params.spacing[a] * e.normal[a])
+                        .sum::<f64>() as f32;
+                }
             }
+            centres.push(centre);
             let mut shift = 0.0;
             if pair.iter().all(|q| q.ridge.is_none()) {
                 let s = step_sigma(&f, e, params);
@@ -1004,7 +1045,69 @@ pub fn offsets(
             pair
         })
         .collect();
-    (pairs, shifts)
+    Offsets {
+        pairs,
+        shifts,
+        centres,
+    }
+}
+
+fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// What [`offsets`] finds for a brick's edge-points, one entry per point.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Offsets {
+    /// Both offset-points, `+n` side first.
+    pub pairs: Vec<[OffsetPoint; 2]>,
+    /// Where the edge is a step, the shift along `n` (physical) onto its fitted step.
+    pub shifts: Vec<f32>,
+    /// Per side, where that side's offset-point stands on a thin part whose axis runs
+    /// along `n`: the signed distance along `n` (physical) from the edge-point to the
+    /// part's fitted middle; NaN elsewhere ([`thin_shift`]).
+    pub centres: Vec<[f32; 2]>,
+}
+
+/// The axis across a thin part and an edge's normal agree to this cosine at least for the
+/// edge to be placed on the part's face ([`thin_shift`]): a face, not a rim.
+const THIN_AXIS_COS: f64 = 0.9;
+/// A part is thin, and its face is placed from its area, while its ridge stands below this
+/// share of its contrast (a plate of width `3.3σ` reaches 90 %; wider, the edge-points sit
+/// on their faces already).
+const THIN_PEAK: f64 = 0.9;
+/// A thin part keeps at least this many `d` either side of its middle: the labels live on
+/// the grid, and a part thinner than a voxel there would fall between its grid points.
+const THIN_MIN_HALF: f64 = 0.5;
+/// A thin part's base agrees with the other side's material within this share of the
+/// contrast.
+const THIN_BASE: f64 = 0.25;
+
+/// The shift along `n` (physical) that puts an edge-point on the face of the thin part
+/// beside it, once the graph-cut has named the part's material and the other side's
+/// (METHOD.md, "What the published method does": a part thinner than the blur pushes the
+/// maxima of `|g|` apart, to about `±σ` from its middle whatever its width). Blur keeps a
+/// part's area, so its width is `w = A/(v_part − b)` with `A` and `b` its ridge's area and
+/// base and `v_part` the material's value, and its faces lie `w/2` either side of the
+/// ridge's middle. `side` is the side (0: `+n`) whose offset-point stands on the ridge,
+/// `centre` the distance along `n` from the edge-point to the ridge's middle, `values` the
+/// values of the part's and the other side's materials. `None` where this does not hold
+/// together: the base is not the other material, the part is not thin, or the face would
+/// move further than the middle is.
+pub fn thin_shift(ridge: &Ridge, centre: f32, values: [f64; 2], d: f64) -> Option<f64> {
+    let (area, base, peak) = (ridge.area as f64, ridge.base as f64, ridge.peak as f64);
+    let contrast = values[0] - base;
+    let c = centre as f64;
+    if !c.is_finite()
+        || contrast * area <= 0.0
+        || (base - values[1]).abs() > THIN_BASE * (values[0] - values[1]).abs()
+        || peak / contrast >= THIN_PEAK
+    {
+        return None;
+    }
+    let half = (0.5 * area / contrast).max(THIN_MIN_HALF * d);
+    let shift = c - c.signum() * half;
+    (shift.abs() <= c.abs()).then_some(shift)
 }
 
 #[cfg(test)]
@@ -1219,7 +1322,7 @@ mod tests {
             let (ext, v, e) = tilted_step(lo, hi, sigma, off);
             let mut prm = params(Some(sigma));
             prm.material_values = vec![1000.0, 12000.0];
-            let (pairs, shifts) = offsets(&v, &ext, &[e], &prm);
+            let Offsets { pairs, shifts, .. } = offsets(&v, &ext, &[e], &prm);
             assert!(pairs[0].iter().all(|q| q.ridge.is_none()));
             let shift = shifts[0] as f64;
             // Catmull-Rom samples of a trilinear field: within 0.01 voxel of the plane.
@@ -1270,7 +1373,7 @@ mod tests {
             normal: [1.0, 0.0, 0.0],
             gmag: (11000.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt())) as f32,
         };
-        let r = offsets(&v, &ext, &[e], &params(Some(sigma))).0;
+        let r = offsets(&v, &ext, &[e], &params(Some(sigma))).pairs;
         let [plus, minus] = r[0];
         assert!(
             plus.pos[0] > 8.3 + 2.0 && minus.pos[0] < 8.3 - 2.0,
@@ -1312,7 +1415,7 @@ mod tests {
                     normal: [1.0, 0.0, 0.0],
                     gmag: 5000.0,
                 };
-                let [plus, minus] = offsets(&v, &ext, &[e], &params(Some(sigma))).0[0];
+                let [plus, minus] = offsets(&v, &ext, &[e], &params(Some(sigma))).pairs[0];
                 assert!(plus.value < 0.7 * 30000.0, "the raw ridge is low: {plus:?}");
                 let r = plus.ridge.expect("a ridge");
                 let case = format!("width {width} at {a}: {r:?}");
@@ -1334,6 +1437,55 @@ mod tests {
     }
 
     #[test]
+    fn edge_points_beside_a_thin_part_move_onto_its_faces() {
+        // Plates and gaps of 1–3 voxels under σ = 1.6: the maxima of |g| lie up to 0.9
+        // voxel outside the faces; from its ridge's area and middle each face is found.
+        let ext = Extent::new([-14, -6, -6], [30, 6, 6]);
+        let sigma = 1.6;
+        for (delta, base) in [(29000.0, 1000.0), (-11000.0, 12000.0)] {
+            for width in [1.2, 2.0, 3.0] {
+                for a in [8.0, 8.3] {
+                    let v = volume(&ext, |x| plate(x, 0, a, width, delta, base, sigma));
+                    let left = plate_edge(a, width, sigma);
+                    let right = 2.0 * a + width - left;
+                    let case = format!("{delta} width {width} at {a}");
+                    assert!(a - left > 0.1, "{case}: the maximum lies outside the face");
+                    for (pos, normal, face) in [(left, 1.0, a), (right, -1.0, a + width)] {
+                        let e = EdgeInput {
+                            pos: [pos, 0.0, 0.0],
+                            normal: [normal, 0.0, 0.0],
+                            gmag: 5000.0,
+                        };
+                        let o = offsets(&v, &ext, &[e], &params(Some(sigma)));
+                        let r = o.pairs[0][0].ridge.expect("the part's side is a ridge");
+                        assert!(o.centres[0][1].is_nan(), "{case}: the outside is flat");
+                        let values = [base + delta, base];
+                        let shift = thin_shift(&r, o.centres[0][0], values, 1.0).unwrap();
+                        let placed = pos + normal * shift;
+                        assert!((placed - face).abs() < 0.03, "{case}: {placed} for {face}");
+                        // The base is not the other side's material: no placement.
+                        let wrong = [base + delta, base + 0.5 * delta];
+                        assert_eq!(thin_shift(&r, o.centres[0][0], wrong, 1.0), None);
+                    }
+                }
+            }
+        }
+        // Wide parts are left where they are.
+        let v = volume(&ext, |x| plate(x, 0, 8.0, 8.0, 29000.0, 1000.0, sigma));
+        let e = EdgeInput {
+            pos: [plate_edge(8.0, 8.0, sigma), 0.0, 0.0],
+            normal: [1.0, 0.0, 0.0],
+            gmag: 5000.0,
+        };
+        let o = offsets(&v, &ext, &[e], &params(Some(sigma)));
+        assert!(
+            o.pairs[0][0].ridge.is_none_or(|r| {
+                thin_shift(&r, o.centres[0][0], [30000.0, 1000.0], 1.0).is_none()
+            })
+        );
+    }
+
+    #[test]
     fn a_point_inside_a_plate_near_its_rim_reads_the_ridge_across_the_plate() {
         // A plate thin along z; the point's edge normal (its rim) would run along x, but the
         // ridge is read along the Hessian's principal axis.
@@ -1343,7 +1495,9 @@ mod tests {
         let f = Fields::new(&v, &ext, [1.0; 3]);
         let mut buf = Vec::new();
         for z in [0.8, 1.5, -0.4] {
-            let r = ridge_at(&f, [0.2, -0.1, z], &params(Some(sigma)), &mut buf).expect("ridge");
+            let r = ridge_at(&f, [0.2, -0.1, z], &params(Some(sigma)), &mut buf)
+                .expect("ridge")
+                .0;
             assert!((r.area - 11000.0).abs() < 110.0, "{z}: {r:?}");
             let want = 11000.0 * erf(1.0 / (2.0 * std::f64::consts::SQRT_2 * sigma));
             assert!((r.peak as f64 / want - 1.0).abs() < 0.01, "{z}: {r:?}");
@@ -1356,7 +1510,9 @@ mod tests {
         let sigma = 1.3;
         let v = volume(&ext, |x| plate(x, 2, 1.0, 1.5, -11000.0, 12000.0, sigma));
         let f = Fields::new(&v, &ext, [1.0; 3]);
-        let r = ridge_at(&f, [0.0, 0.0, 1.9], &params(Some(sigma)), &mut Vec::new()).unwrap();
+        let r = ridge_at(&f, [0.0, 0.0, 1.9], &params(Some(sigma)), &mut Vec::new())
+            .unwrap()
+            .0;
         assert!((r.base - 12000.0).abs() < 0.001 * 11000.0, "{r:?}");
         assert!(
             (r.area + 11000.0 * 1.5).abs() < 0.01 * 11000.0 * 1.5,
@@ -1397,7 +1553,7 @@ mod tests {
         let (mut n, mut peak, mut area) = (0.0, 0.0, 0.0);
         for i in 0..100 {
             let x = [(i % 10) as f64 - 4.5, (i / 10) as f64 - 4.5, 0.8];
-            if let Some(r) = ridge_at(&f, x, &prm, &mut Vec::new()) {
+            if let Some((r, _)) = ridge_at(&f, x, &prm, &mut Vec::new()) {
                 n += 1.0;
                 peak += r.peak as f64;
                 area += r.area as f64;
