@@ -461,9 +461,10 @@ fn slice_of_three_materials_colours_each_interface_by_its_pair() {
         );
         // Within 4 voxels of a triple junction the extracted mesh itself may stray from
         // both interfaces (the picture shows what the mesh is); away from them every line
-        // pixel is within 3 px (0.75 voxel: the blur rounds the block's sharp edges, which
-        // the truth keeps) of its own pair's interface.
-        let o = overlay(&png, &truth, [192, 192], 3, 4.0, Some(16.0), 3.0);
+        // pixel is within 3.25 px (0.8 voxel: the blur rounds the block's and the pin's
+        // sharp rims, which the truth keeps and the curvature of the implicit functions
+        // follows) of its own pair's interface.
+        let o = overlay(&png, &truth, [192, 192], 3, 4.0, Some(16.0), 3.25);
         eprintln!("three {ax} = {index}: {o:?}");
         assert!(o.line_pixels > 250, "{o:?}");
         assert!(o.near_junction < o.line_pixels / 4, "{o:?}");

@@ -113,7 +113,10 @@ const fn open(name: &'static str) -> Open {
 }
 
 const OPEN: &[Open] = &[
-    // Noise at I0 ≤ 10⁴: the edge-points scatter more than ISO50's crossings.
+    // Noise at I0 ≤ 10⁴: the edge-points scatter more than ISO50's crossings. At 10⁴–10⁵
+    // on the aluminium cylinder: both methods sit 0.04 voxel inside it (the detector blurs
+    // intensities, not their logarithm), and the curvature-corrected surface no longer
+    // offsets that with the outward bias of flat planes on a convex surface.
     Open {
         median: Some(0.150),
         ..open("ctl_air_plastic_i0_1e3")
@@ -123,16 +126,16 @@ const OPEN: &[Open] = &[
         ..open("ctl_air_plastic_i0_1e4")
     },
     Open {
-        median: Some(0.044),
-        ..open("ctl_air_plastic_i0_1e5")
-    },
-    Open {
         median: Some(0.118),
         ..open("ctl_air_al_i0_1e3")
     },
     Open {
-        median: Some(0.048),
+        median: Some(0.050),
         ..open("ctl_air_al_i0_1e4")
+    },
+    Open {
+        median: Some(0.042),
+        ..open("ctl_air_al_i0_1e5")
     },
     // A box's sharp edges: dual contouring of ISO50's crossings keeps them sharper.
     Open {
@@ -151,9 +154,9 @@ const OPEN: &[Open] = &[
     },
     // Metal streaks: edge-points along the streaks.
     Open {
-        components: Some(20),
+        components: Some(24),
         labels: Some(0.72),
-        median: Some(0.175),
+        median: Some(0.165),
         ..open("steel_in_plastic")
     },
     Open {
@@ -167,6 +170,7 @@ const OPEN: &[Open] = &[
         ..open("cone_al_block")
     },
     Open {
+        components: Some(5),
         spurious: Some(0.05),
         labels: Some(0.92),
         ..open("cone_steel_al_poly")
@@ -185,11 +189,11 @@ const OPEN: &[Open] = &[
         ..open("thin_fins_tight")
     },
     Open {
-        median: Some(0.16),
+        median: Some(0.135),
         ..open("thin_shell")
     },
     Open {
-        median: Some(0.185),
+        median: Some(0.16),
         ..open("wire")
     },
 ];
@@ -280,10 +284,42 @@ fn figures_of_named_scans() {
             .map(|p| truth.scene.distance_to_interface(p.pos.map(f64::from)))
             .collect();
         d.sort_by(f64::total_cmp);
+        // The bias: the median signed distance from the region of the higher of a
+        // point's two materials (negative inside it).
+        let mut b: Vec<f64> = ctmesh::mesh::points::read_points(&ep)
+            .unwrap()
+            .iter()
+            .filter(|p| p.label_plus != p.label_minus)
+            .map(|p| {
+                let m = p.label_plus.max(p.label_minus) as usize;
+                truth.scene.signed_distance(p.pos.map(f64::from), m)
+            })
+            .collect();
+        b.sort_by(f64::total_cmp);
+        for m in ["edge", "iso"] {
+            let mesh = ctmesh::mesh::ply::read_ply(&dir.path().join(format!("{m}.ply"))).unwrap();
+            let mut s: Vec<f64> = Vec::new();
+            for (f, (&a, &c)) in mesh.faces.iter().zip(mesh.front.iter().zip(&mesh.back)) {
+                let hi = a.max(c) as usize;
+                let x: [f64; 3] = std::array::from_fn(|k| {
+                    f.iter()
+                        .map(|&v| mesh.vertices[v as usize][k] as f64)
+                        .sum::<f64>()
+                        / 3.0
+                });
+                s.push(truth.scene.signed_distance(x, hi));
+            }
+            s.sort_by(f64::total_cmp);
+            eprintln!(
+                "  {m} faces: median signed {:+.3}",
+                s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+            );
+        }
         eprintln!(
-            "  edge-points: {} with two labels, median distance {:.3}",
+            "  edge-points: {} with two labels, median distance {:.3}, median signed {:+.3}",
             d.len(),
-            d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
+            d.get(d.len() / 2).copied().unwrap_or(f64::NAN),
+            b.get(b.len() / 2).copied().unwrap_or(f64::NAN)
         );
     }
 }

@@ -2,7 +2,8 @@
 //! partition-of-unity functions
 //!
 //! ```text
-//! f_j(x) = Σ_{(p,ñ)∈P_j} w(|x−p|)·ñ·(x−p) / Σ_{(p,ñ)∈P_j} w(|x−p|),   w(r) = ((R−r)₊/(R·(r+ε)))²,  R = 3d
+//! f_j(x) = Σ_{(p,ñ)∈P_j} w(|x−p|)·φ_p(x) / Σ_{(p,ñ)∈P_j} w(|x−p|),   w(r) = ((R−r)₊/(R·(r+ε)))²,  R = 3d
+//! φ_p(x) = ñ·(x−p) − ½(x−p)ᵀK_p(x−p)   (METHOD.md's plane ñ·(x−p), bent by the point's curvature K_p)
 //! ```
 //!
 //! The paper's weight is the modified-Shepard `((R − r)₊/(R·r))²`, singular at `r = 0`, so
@@ -13,6 +14,21 @@
 //! surfaces (sphere of radius 20 at PSF 1, median 0.037 → 0.025 voxel; an FBP scan of an
 //! aluminium cylinder at I0 = 10⁵, 0.036 → 0.032). Wider averaging rounds a box's edges
 //! more than ISO50 does, so `ε` stays half a voxel.
+//!
+//! **Curvature.** A point's plane `ñ·(x − p)` is the surface only where it is flat: on a
+//! convex part every neighbour's plane lies outside the surface, and their average puts the
+//! zero of `f_j` too far out — a wire 2 voxels across came out 0.13 voxel too thick, a
+//! thin shell's faces drifted apart. Each point therefore carries its side's shape operator
+//! `K` (the symmetric map of its tangent plane with `Δn ≈ −K·Δp`, least squares over the
+//! neighbours within [`CURVATURE_REACH`]`·d` of the same two materials whose normals agree
+//! within [`CURVATURE_COS`]; each coefficient shrunk by its significance, so a flat noisy
+//! surface stays flat; none where the fit leaves over [`CURVATURE_MISFIT`] of the normals'
+//! turning unexplained, as noise, streaks and junctions do; principal curvatures at most
+//! `1/d`), and its term is the osculating quadric `ñ·(x − p) − ½(x − p)ᵀK(x − p)` (the other
+//! side's is its negative). On the wire median vertex error 0.175 → 0.151 voxel (ISO50
+//! 0.141); on the shell 0.146 → 0.126; on a sphere of radius 3 the largest error of `f`
+//! within half a voxel of the surface 0.20 → 0.04 voxel. A blur-rounded sharp rim is
+//! curved in the data and is followed as such.
 //!
 //! evaluated at the grid points of a brick, and the compound label `l(x) = argmax_j f_j(x)`
 //! over the materials whose `f_j` is defined (some point of `P_j` within `R`).
@@ -78,10 +94,11 @@ impl ImplicitParams {
         SUPPORT * self.d()
     }
 
-    /// Voxels along each axis within which a point can reach a grid point: the halo of
-    /// oriented points a brick must be given around the grid points it evaluates.
+    /// Voxels along each axis within which a point can reach a grid point, or be the
+    /// neighbour of a point that does (its curvature): the halo of oriented points a brick
+    /// must be given around the grid points it evaluates.
     pub fn reach(&self) -> [u64; 3] {
-        let r = self.support();
+        let r = self.support() + CURVATURE_REACH * self.d();
         std::array::from_fn(|a| (r / self.spacing[a]).ceil() as u64 + 1)
     }
 }
@@ -129,9 +146,30 @@ struct Site {
     hi: [i64; 3],
     /// The voxel cell holding `pos` (`floor`), for binning.
     cell: [i64; 3],
+    /// The shape operator `K` of member 0's side (`xx, yy, zz, xy, xz, yz`, per physical
+    /// unit; [`shape_operators`]); member 1's is `−K`.
+    shape: [f64; 6],
+}
+
+/// `dᵀKd` for a symmetric `K` stored as `xx, yy, zz, xy, xz, yz`, and `K·d`.
+#[inline]
+fn quadratic(k: &[f64; 6], d: [f64; 3]) -> (f64, [f64; 3]) {
+    let kd = [
+        k[0] * d[0] + k[3] * d[1] + k[4] * d[2],
+        k[3] * d[0] + k[1] * d[1] + k[5] * d[2],
+        k[4] * d[0] + k[5] * d[1] + k[2] * d[2],
+    ];
+    (d[0] * kd[0] + d[1] * kd[1] + d[2] * kd[2], kd)
 }
 
 impl Site {
+    /// `+1` for member 0 (whose normal [`Site::shape`] was fitted with), `−1` for member 1,
+    /// whose normal is the opposite.
+    #[inline]
+    fn side(&self, k: usize) -> f64 {
+        if k == 0 { 1.0 } else { -1.0 }
+    }
+
     /// The site's terms at a grid point `d = x − pos` away (physical), squared distance
     /// `rr`: for each member of a material below `n`, `add(k, m, w·(n_k·d), w)` in f32, with
     /// the weight `w` of the partition of unity; nothing beyond the support `big_r`
@@ -154,13 +192,14 @@ impl Site {
             return;
         }
         let (w, _) = weight(r, big_r, grid_d);
+        let q = quadratic(&self.shape, d).0;
         for k in 0..self.members {
             let m = self.material[k] as usize;
             if m >= n {
                 continue;
             }
             let nk = self.normal[k];
-            let val = nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2];
+            let val = nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2] - 0.5 * self.side(k) * q;
             add(k, m, (w * val) as f32, w as f32);
         }
     }
@@ -201,9 +240,160 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams) -> Vec<Site> {
             lo: std::array::from_fn(|a| (p.pos[a] - big_r / sp[a]).ceil() as i64),
             hi: std::array::from_fn(|a| (p.pos[a] + big_r / sp[a]).floor() as i64 + 1),
             cell: std::array::from_fn(|a| p.pos[a].floor() as i64),
+            shape: [0.0; 6],
         });
     }
+    shape_operators(&mut out, params);
     out
+}
+
+/// Neighbours within this many `d` of a point give its shape operator.
+pub const CURVATURE_REACH: f64 = 2.0;
+/// ... those whose normal is within this cosine of its own (the same sheet: not the other
+/// face of a thin part, nor the other face at a sharp edge).
+pub const CURVATURE_COS: f64 = 0.3;
+/// The radius of curvature (in `d`) below which a shape operator is clamped.
+const CURVATURE_MIN_RADIUS: f64 = 1.0;
+/// A shape operator explains at least `1 −` this share of the normals' turning.
+pub const CURVATURE_MISFIT: f64 = 0.35;
+/// A shape operator needs at least this many neighbours.
+const CURVATURE_MIN_NEIGHBOURS: usize = 5;
+
+/// The shape operator `K` of every site's member-0 side (module docs, "Curvature"): the
+/// symmetric `2 × 2` map `S` of the tangent plane with `Δn ≈ −S·Δp` over the neighbours of
+/// the same materials and sheet within [`CURVATURE_REACH`]`·d`, weighted by
+/// `(1 − r/reach)²`, least squares; `K = 0` where fewer than [`CURVATURE_MIN_NEIGHBOURS`]
+/// or the fit is singular. A pure function of the sites within the reach, summed in the
+/// bins' fixed spatial order, so every brick gets the same bits.
+fn shape_operators(sites: &mut [Site], params: &ImplicitParams) {
+    if sites.is_empty() {
+        return;
+    }
+    let sp = params.spacing;
+    let reach = CURVATURE_REACH * params.d();
+    let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+    for t in sites.iter() {
+        for a in 0..3 {
+            lo[a] = lo[a].min(t.cell[a]);
+            hi[a] = hi[a].max(t.cell[a] + 1);
+        }
+    }
+    let bins = Bins::new(sites, Extent::new(lo, hi));
+    let pad: [f64; 3] = std::array::from_fn(|a| reach / sp[a]);
+    for t in sites.iter_mut() {
+        let n = t.normal[0];
+        // A tangent basis fixed by `n` alone.
+        let helper = if n[0].abs() < 0.6 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 1.0, 0.0]
+        };
+        let e1 = normalize(cross(n, helper));
+        let e2 = cross(n, e1);
+        let (mut ata, mut atb, mut count) = ([[0.0f64; 3]; 3], [0.0f64; 3], 0usize);
+        let (mut btb, mut wsum) = (0.0f64, 0.0f64);
+        let box_ = Extent::new(
+            std::array::from_fn(|a| (t.pos[a] - pad[a]).floor() as i64),
+            std::array::from_fn(|a| (t.pos[a] + pad[a]).floor() as i64 + 1),
+        );
+        bins.visit_ball(&box_, t.pos, sp, reach, |u| {
+            if u.id == t.id || u.material != t.material || u.members != t.members {
+                return;
+            }
+            let m = u.normal[0];
+            if n[0] * m[0] + n[1] * m[1] + n[2] * m[2] < CURVATURE_COS {
+                return;
+            }
+            let dp: [f64; 3] = std::array::from_fn(|a| (u.pos[a] - t.pos[a]) * sp[a]);
+            let r = (dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2]).sqrt();
+            if r >= reach || r == 0.0 {
+                return;
+            }
+            let w = (1.0 - r / reach).powi(2);
+            let dn: [f64; 3] = std::array::from_fn(|a| m[a] - n[a]);
+            let (p1, p2) = (dot(dp, e1), dot(dp, e2));
+            let (n1, n2) = (dot(dn, e1), dot(dn, e2));
+            // Rows (p1, p2, 0)·(a, b, c) = −n1 and (0, p1, p2)·(a, b, c) = −n2.
+            for (row, rhs) in [([p1, p2, 0.0], -n1), ([0.0, p1, p2], -n2)] {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        ata[i][j] += w * row[i] * row[j];
+                    }
+                    atb[i] += w * row[i] * rhs;
+                }
+                btb += w * rhs * rhs;
+                wsum += w;
+            }
+            count += 1;
+        });
+        if count < CURVATURE_MIN_NEIGHBOURS {
+            continue;
+        }
+        let m = nalgebra::Matrix3::from_fn(|i, j| ata[i][j]);
+        let Some(inv) = m.try_inverse() else { continue };
+        let rhs = nalgebra::Vector3::new(atb[0], atb[1], atb[2]);
+        let mut x = inv * rhs;
+        if !x.iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        // Each coefficient shrunk by its own significance, `max(0, 1 − se²/x²)`: on a flat
+        // surface the fit is the normals' noise, and noise taken for curvature would move
+        // the surface.
+        let rows = 2 * count;
+        let rss = (btb - x.dot(&rhs)).max(0.0);
+        // Normals that turn every way (noise, streaks, junctions) have no curvature.
+        if rss > CURVATURE_MISFIT * btb {
+            continue;
+        }
+        let var = rss / wsum * rows as f64 / (rows - 3) as f64;
+        for i in 0..3 {
+            let se2 = var * inv[(i, i)];
+            x[i] *= (1.0 - se2 / (x[i] * x[i])).max(0.0);
+        }
+        // Principal curvatures at most `1/(CURVATURE_MIN_RADIUS·d)`: the quadric stands for
+        // the surface only within its radius of the point, and a blur-rounded sharp edge
+        // would otherwise bend its neighbours' planes across the faces.
+        let (mut a, mut b, mut c) = (x[0], x[1], x[2]);
+        let kmax = 1.0 / (CURVATURE_MIN_RADIUS * params.d());
+        let (mean, diff) = (0.5 * (a + c), (0.25 * (a - c) * (a - c) + b * b).sqrt());
+        let (k1, k2) = (mean + diff, mean - diff);
+        let scale = |k: f64| if k.abs() > kmax { kmax / k.abs() } else { 1.0 };
+        let (s1, s2) = (scale(k1), scale(k2));
+        if s1 < 1.0 || s2 < 1.0 {
+            // S = k1·u uᵀ + k2·v vᵀ with the eigenvectors u ⟂ v, clamped.
+            let theta = 0.5 * (2.0 * b).atan2(a - c);
+            let (cs, sn) = (theta.cos(), theta.sin());
+            let (k1, k2) = (k1 * s1, k2 * s2);
+            a = k1 * cs * cs + k2 * sn * sn;
+            c = k1 * sn * sn + k2 * cs * cs;
+            b = (k1 - k2) * cs * sn;
+        }
+        let outer = |u: [f64; 3], v: [f64; 3], i: usize, j: usize| u[i] * v[j] + u[j] * v[i];
+        let k = |i: usize, j: usize| {
+            0.5 * (a * outer(e1, e1, i, j)
+                + b * outer(e1, e2, i, j)
+                + b * outer(e2, e1, i, j)
+                + c * outer(e2, e2, i, j))
+        };
+        t.shape = [k(0, 0), k(1, 1), k(2, 2), k(0, 1), k(0, 2), k(1, 2)];
+    }
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn normalize(a: [f64; 3]) -> [f64; 3] {
+    let l = dot(a, a).sqrt();
+    a.map(|v| v / l)
 }
 
 /// Sites binned by voxel cell: sorted by cell (x fastest) and id within a cell, with the
@@ -317,18 +507,20 @@ impl Bins {
             let (w, dw) = weight(r, big_r, d);
             let rr = r.max(MIN_R_FRACTION * d);
             let dr: [f64; 3] = std::array::from_fn(|a| dv[a] / rr);
+            let (q, kd) = quadratic(&p.shape, dv);
             for k in 0..p.members {
                 let m = p.material[k] as usize;
                 if m >= n {
                     continue;
                 }
                 let nk = p.normal[k];
-                let val = nk[0] * dv[0] + nk[1] * dv[1] + nk[2] * dv[2];
+                let side = p.side(k);
+                let val = nk[0] * dv[0] + nk[1] * dv[1] + nk[2] * dv[2] - 0.5 * side * q;
                 let s = &mut acc[m];
                 s[0] += w * val;
                 s[1] += w;
                 for a in 0..3 {
-                    s[2 + a] += dw * dr[a] * val + w * nk[a];
+                    s[2 + a] += dw * dr[a] * val + w * (nk[a] - side * kd[a]);
                     s[5 + a] += dw * dr[a];
                 }
             }
@@ -976,6 +1168,79 @@ mod tests {
             }
         }
         assert!(defined > 200);
+    }
+
+    /// Points on a sphere (centre `c`, radius `rho`) about a voxel apart (a Fibonacci
+    /// lattice), normals into the inside (material 1).
+    fn sphere_points(c: [f64; 3], rho: f64) -> Vec<OrientedPoint> {
+        let n = (4.0 * std::f64::consts::PI * rho * rho).round() as usize;
+        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        let mut out = Vec::new();
+        for i in 0..n {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - z * z).sqrt();
+            let u = [
+                r * (golden * i as f64).cos(),
+                r * (golden * i as f64).sin(),
+                z,
+            ];
+            let pos = std::array::from_fn(|a| c[a] + rho * u[a]);
+            let id = 2 * i as u64;
+            out.push(OrientedPoint {
+                id,
+                pos,
+                normal: u.map(|v| -v),
+                material: 1,
+            });
+            out.push(OrientedPoint {
+                id: id + 1,
+                pos,
+                normal: u,
+                material: 0,
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn on_a_curved_surface_each_point_bends_its_plane_by_its_curvature() {
+        // A sphere of radius 3: within half a voxel of it, the flat planes of the points
+        // around put every grid point too far inside (the surface bulges out, 0.2 voxel);
+        // the shape operators, fitted from the neighbours' normals, bend them back (0.04:
+        // what is left is the quadric's own error, `s⁴/(8ρ³)`).
+        let (c, rho) = ([8.3, 7.9, 8.1], 3.0);
+        let pts = sphere_points(c, rho);
+        let p = params();
+        let e = Extent::new([0, 0, 0], [17, 17, 17]);
+        let b = evaluate(pts.clone(), &e, &p);
+        let sites = sites_of(&pts, &p);
+        for t in &sites {
+            // K = I/ρ in the tangent plane of the inside's side: `nᵀKn = 0`, trace 2/ρ.
+            let (q, _) = quadratic(&t.shape, t.normal[0]);
+            let trace = t.shape[0] + t.shape[1] + t.shape[2];
+            assert!(q.abs() < 0.01 && (trace - 2.0 / rho).abs() < 0.05, "{t:?}");
+        }
+        let (mut worst, mut worst_flat) = (0.0f64, 0.0f64);
+        for g in e.points() {
+            let x = g.map(|v| v as f64);
+            let sd = rho - (0..3).map(|a| (x[a] - c[a]).powi(2)).sum::<f64>().sqrt();
+            if sd.abs() > 0.5 {
+                continue;
+            }
+            worst = worst.max((b.value(1, g).unwrap() as f64 - sd).abs());
+            // The same sums with flat planes.
+            let (mut num, mut den) = (0.0, 0.0);
+            for q in pts.iter().filter(|q| q.material == 1) {
+                let dv: [f64; 3] = std::array::from_fn(|a| x[a] - q.pos[a]);
+                let r = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
+                let w = weight(r, p.support(), 1.0).0;
+                num += w * (q.normal[0] * dv[0] + q.normal[1] * dv[1] + q.normal[2] * dv[2]);
+                den += w;
+            }
+            worst_flat = worst_flat.max((num / den - sd).abs());
+        }
+        assert!(worst < 0.05, "curved: {worst}");
+        assert!(worst_flat > 0.15, "flat planes: {worst_flat}");
     }
 
     #[test]
