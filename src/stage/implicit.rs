@@ -217,8 +217,9 @@ fn row_span(s: &Site, lo: i64, hi: i64, room: f64, sp: f64) -> (i64, i64) {
     (x0, x1.max(x0))
 }
 
-/// Sites of id-sorted points.
-fn sites_of(points: &[OrientedPoint], params: &ImplicitParams) -> Vec<Site> {
+/// Sites of id-sorted points, with the shape operators of those whose support reaches the
+/// cells of `extent` (the others only lend their normals to their neighbours').
+fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) -> Vec<Site> {
     let big_r = params.support();
     let sp = params.spacing;
     let mut out = Vec::with_capacity(points.len() / 2 + 1);
@@ -243,7 +244,7 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams) -> Vec<Site> {
             shape: [0.0; 6],
         });
     }
-    shape_operators(&mut out, params);
+    shape_operators(&mut out, params, &extent.pad_by([1; 3]));
     out
 }
 
@@ -265,7 +266,7 @@ const CURVATURE_MIN_NEIGHBOURS: usize = 5;
 /// `(1 − r/reach)²`, least squares; `K = 0` where fewer than [`CURVATURE_MIN_NEIGHBOURS`]
 /// or the fit is singular. A pure function of the sites within the reach, summed in the
 /// bins' fixed spatial order, so every brick gets the same bits.
-fn shape_operators(sites: &mut [Site], params: &ImplicitParams) {
+fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent) {
     if sites.is_empty() {
         return;
     }
@@ -281,6 +282,9 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams) {
     let bins = Bins::new(sites, Extent::new(lo, hi));
     let pad: [f64; 3] = std::array::from_fn(|a| reach / sp[a]);
     for t in sites.iter_mut() {
+        if (0..3).any(|a| t.hi[a] <= needed.min[a] || t.lo[a] >= needed.max[a]) {
+            continue;
+        }
         let n = t.normal[0];
         // A tangent basis fixed by `n` alone.
         let helper = if n[0].abs() < 0.6 {
@@ -623,7 +627,7 @@ pub fn evaluate(
     params: &ImplicitParams,
 ) -> ImplicitBrick {
     points.sort_by_key(|p| p.id);
-    let sites = sites_of(&points, params);
+    let sites = sites_of(&points, params, extent);
     drop(points);
     let n = params.n_materials;
     let d = params.d();
@@ -908,7 +912,7 @@ impl LazyImplicit {
     /// `extent`'s cells.
     pub fn new(mut points: Vec<OrientedPoint>, extent: &Extent, params: &ImplicitParams) -> Self {
         points.sort_by_key(|p| p.id);
-        let sites = sites_of(&points, params);
+        let sites = sites_of(&points, params, extent);
         drop(points);
         let bins = Bins::new(&sites, bins_region(extent, params));
         let mut by_id: Vec<u32> = (0..bins.sites.len() as u32).collect();
@@ -1213,7 +1217,7 @@ mod tests {
         let p = params();
         let e = Extent::new([0, 0, 0], [17, 17, 17]);
         let b = evaluate(pts.clone(), &e, &p);
-        let sites = sites_of(&pts, &p);
+        let sites = sites_of(&pts, &p, &e);
         for t in &sites {
             // K = I/ρ in the tangent plane of the inside's side: `nᵀKn = 0`, trace 2/ρ.
             let (q, _) = quadratic(&t.shape, t.normal[0]);
