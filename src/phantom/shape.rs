@@ -619,6 +619,18 @@ pub fn perpendiculars(u: Vec3) -> (Vec3, Vec3) {
     (a, cross(u, a))
 }
 
+/// `n` directions spread evenly over the unit sphere (the Fibonacci lattice: equal-area
+/// bands in `z`, successive points turned by the golden angle).
+pub fn fibonacci_sphere(n: usize) -> impl Iterator<Item = Vec3> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n).map(move |i| {
+        let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+        let w = (1.0 - z * z).sqrt();
+        let a = golden * i as f64;
+        [w * a.cos(), w * a.sin(), z]
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -743,17 +755,8 @@ mod tests {
         if before != inside || after == inside {
             return Err(format!("no surface at the foot point {foot:?}"));
         }
-        let n = 4000;
-        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         for r in [0.5, 0.9, 1.0 - 1e-6] {
-            for i in 0..n {
-                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-                let w = (1.0 - z * z).sqrt();
-                let dir = [
-                    w * (golden * i as f64).cos(),
-                    w * (golden * i as f64).sin(),
-                    z,
-                ];
+            for dir in fibonacci_sphere(4000) {
                 let y = add(x, scale(dir, r * d.abs()));
                 if inside_brute(s, y) != inside {
                     return Err(format!("a surface nearer than {d}: at {y:?}"));

@@ -1178,16 +1178,8 @@ mod tests {
     /// lattice), normals into the inside (material 1).
     fn sphere_points(c: [f64; 3], rho: f64) -> Vec<OrientedPoint> {
         let n = (4.0 * std::f64::consts::PI * rho * rho).round() as usize;
-        let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
         let mut out = Vec::new();
-        for i in 0..n {
-            let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-            let r = (1.0 - z * z).sqrt();
-            let u = [
-                r * (golden * i as f64).cos(),
-                r * (golden * i as f64).sin(),
-                z,
-            ];
+        for (i, u) in crate::phantom::shape::fibonacci_sphere(n).enumerate() {
             let pos = std::array::from_fn(|a| c[a] + rho * u[a]);
             let id = 2 * i as u64;
             out.push(OrientedPoint {
