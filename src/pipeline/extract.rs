@@ -750,16 +750,8 @@ pub fn edges_and_labels_in(
             continue;
         }
         let pair = offs[k].map(|q| q.unpack());
-        let shift = (0..2).find_map(|s| {
-            let other = 1 - s;
-            let ridge = pair[s].ridge?;
-            if pair[other].ridge.is_some() {
-                return None;
-            }
-            let values = [l[s], l[other]].map(|m| cfg.materials[m as usize].value);
-            offsets::thin_shift(&ridge, c[s], values, d)
-        });
-        if let Some(s) = shift.map(|s| s as f32) {
+        let values = l.map(|m| cfg.materials[m as usize].value);
+        if let Some(s) = offsets::thin_face_shift(&pair, *c, values, d).map(|s| s as f32) {
             let e = &mut points[k];
             let n = e.n;
             for ((p, n), sp) in e.p.iter_mut().zip(n).zip(info.spacing) {

@@ -36,8 +36,8 @@
 //! would show narrower and deeper) stays the material around it. On a cone-beam scan of
 //! steel in plastic, spurious interface area 32 % → 19 % (ISO50 21 %); on thin fins beside
 //! gaps, components 13 → 8 where there is 1 (ISO50 2), label accuracy 80 → 89 % (ISO50 87 %).
-//! A ridge no material can make (a valley between two
-//! thin plates, whose foot is no material) is no evidence: the raw value is read.
+//! A ridge no material can make (a valley between two thin plates, whose foot is no
+//! material) is no evidence: the raw value is read.
 //!
 //! `S(q1, q2) = max(T_g − |I(q1) − I(q2)|/|q1 − q2|, 0)`, with `T_g` the paper's
 //! `min|Δm|/(2d)` (METHOD.md: "`T_g` in the energy can stay").

@@ -1083,6 +1083,24 @@ const THIN_MIN_HALF: f64 = 0.5;
 /// contrast.
 const THIN_BASE: f64 = 0.25;
 
+/// [`thin_shift`] for an edge-point whose offset-points are `pair`, with `centres` from
+/// [`Offsets::centres`] and `values` the values of the materials the graph-cut gave its two
+/// sides: where exactly one side stands on a ridge.
+pub fn thin_face_shift(
+    pair: &[OffsetPoint; 2],
+    centres: [f32; 2],
+    values: [f64; 2],
+    d: f64,
+) -> Option<f64> {
+    (0..2).find_map(|s| {
+        let ridge = pair[s].ridge?;
+        if pair[1 - s].ridge.is_some() {
+            return None;
+        }
+        thin_shift(&ridge, centres[s], [values[s], values[1 - s]], d)
+    })
+}
+
 /// The shift along `n` (physical) that puts an edge-point on the face of the thin part
 /// beside it, once the graph-cut has named the part's material and the other side's
 /// (METHOD.md, "What the published method does": a part thinner than the blur pushes the
