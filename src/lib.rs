@@ -7,6 +7,7 @@
 //! |---|---|
 //! | read a volume (NRRD, MetaImage, TIFF, raw, vendor headers), memory-mapped | [`volume`] |
 //! | cut it into bricks: core ⊆ padded ⊆ volume, half-open, 64-bit | [`grid`] |
+//! | three-vectors | [`geom`] |
 //! | run stages over bricks through bounded channels, ordered sink, progress | [`pipeline`] |
 //! | the phases of `ctmesh extract`, in order | [`pipeline::extract`] |
 //! | Step 1: edge-points, blur, thresholds; hysteresis across bricks | [`stage::edges`], [`stage::hysteresis`] |
@@ -27,6 +28,7 @@ pub mod cli;
 pub mod commands;
 pub mod config;
 pub mod fsutil;
+pub mod geom;
 pub mod grid;
 pub mod materials;
 pub mod maxflow;

@@ -277,49 +277,47 @@ fn figures_of_named_scans() {
         with_points.extend(["--edge-points", eps.as_str()]);
         let name = volume.file_name().unwrap().to_string_lossy();
         compare(&name, &volume, &truth, dir.path(), &with_points);
-        let mut d: Vec<f64> = ctmesh::mesh::points::read_points(&ep)
-            .unwrap()
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let points = ctmesh::mesh::points::read_points(&ep).unwrap();
+        let two: Vec<_> = points
             .iter()
             .filter(|p| p.label_plus != p.label_minus)
+            .collect();
+        let distance = two
+            .iter()
             .map(|p| truth.scene.distance_to_interface(p.pos.map(f64::from)))
             .collect();
-        d.sort_by(f64::total_cmp);
-        // The bias: the median signed distance from the region of the higher of a
-        // point's two materials (negative inside it).
-        let mut b: Vec<f64> = ctmesh::mesh::points::read_points(&ep)
-            .unwrap()
+        // The bias: the median signed distance from the region of the higher of the two
+        // materials (negative inside it), of the edge-points and of both meshes' faces.
+        let signed = |x: [f64; 3], a: u8, b: u8| truth.scene.signed_distance(x, a.max(b) as usize);
+        let points_signed = two
             .iter()
-            .filter(|p| p.label_plus != p.label_minus)
-            .map(|p| {
-                let m = p.label_plus.max(p.label_minus) as usize;
-                truth.scene.signed_distance(p.pos.map(f64::from), m)
-            })
+            .map(|p| signed(p.pos.map(f64::from), p.label_plus, p.label_minus))
             .collect();
-        b.sort_by(f64::total_cmp);
         for m in ["edge", "iso"] {
             let mesh = ctmesh::mesh::ply::read_ply(&dir.path().join(format!("{m}.ply"))).unwrap();
-            let mut s: Vec<f64> = Vec::new();
-            for (f, (&a, &c)) in mesh.faces.iter().zip(mesh.front.iter().zip(&mesh.back)) {
-                let hi = a.max(c) as usize;
-                let x: [f64; 3] = std::array::from_fn(|k| {
-                    f.iter()
-                        .map(|&v| mesh.vertices[v as usize][k] as f64)
-                        .sum::<f64>()
-                        / 3.0
-                });
-                s.push(truth.scene.signed_distance(x, hi));
-            }
-            s.sort_by(f64::total_cmp);
-            eprintln!(
-                "  {m} faces: median signed {:+.3}",
-                s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
-            );
+            let faces = mesh.faces.iter().zip(mesh.front.iter().zip(&mesh.back));
+            let s = faces
+                .map(|(f, (&a, &b))| {
+                    let x = std::array::from_fn(|k| {
+                        f.iter()
+                            .map(|&v| mesh.vertices[v as usize][k] as f64)
+                            .sum::<f64>()
+                            / 3.0
+                    });
+                    signed(x, a, b)
+                })
+                .collect();
+            eprintln!("  {m} faces: median signed {:+.3}", median(s));
         }
         eprintln!(
             "  edge-points: {} with two labels, median distance {:.3}, median signed {:+.3}",
-            d.len(),
-            d.get(d.len() / 2).copied().unwrap_or(f64::NAN),
-            b.get(b.len() / 2).copied().unwrap_or(f64::NAN)
+            two.len(),
+            median(distance),
+            median(points_signed)
         );
     }
 }

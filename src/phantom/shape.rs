@@ -16,41 +16,8 @@ use serde::{Deserialize, Serialize};
 
 use super::PhantomError;
 
-pub type Vec3 = [f64; 3];
-
-pub fn dot(a: Vec3, b: Vec3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-pub fn add(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-pub fn scale(a: Vec3, s: f64) -> Vec3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-
-pub fn norm(a: Vec3) -> f64 {
-    dot(a, a).sqrt()
-}
-
-/// `a / |a|` (the zero vector stays zero).
-pub fn normalize(a: Vec3) -> Vec3 {
-    let n = norm(a);
-    if n == 0.0 { a } else { scale(a, 1.0 / n) }
-}
-
-fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
+use crate::geom::cross;
+pub use crate::geom::{Vec3, add, dot, norm, normalize, scale, sub};
 
 /// The rows of `Rz(z)·Ry(y)·Rx(x)` transposed: a box's local axes in world coordinates after
 /// rotating it by `x`, then `y`, then `z` degrees about the world axes.

@@ -52,6 +52,7 @@
 //! every brick and every pass that evaluates it. Gradients `∇f_j(x)` (anywhere) sum the
 //! points cell by cell in a fixed spatial order, the same in both.
 
+use crate::geom::{cross, dot, normalize};
 use crate::grid::Extent;
 use crate::stage::contour::ImplicitField;
 use crate::stage::regions::UNDEFINED;
@@ -372,32 +373,12 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
             c = k1 * sn * sn + k2 * cs * cs;
             b = (k1 - k2) * cs * sn;
         }
-        let outer = |u: [f64; 3], v: [f64; 3], i: usize, j: usize| u[i] * v[j] + u[j] * v[i];
+        // K = a·e1e1ᵀ + b·(e1e2ᵀ + e2e1ᵀ) + c·e2e2ᵀ.
         let k = |i: usize, j: usize| {
-            0.5 * (a * outer(e1, e1, i, j)
-                + b * outer(e1, e2, i, j)
-                + b * outer(e2, e1, i, j)
-                + c * outer(e2, e2, i, j))
+            a * e1[i] * e1[j] + b * (e1[i] * e2[j] + e2[i] * e1[j]) + c * e2[i] * e2[j]
         };
         t.shape = [k(0, 0), k(1, 1), k(2, 2), k(0, 1), k(0, 2), k(1, 2)];
     }
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn normalize(a: [f64; 3]) -> [f64; 3] {
-    let l = dot(a, a).sqrt();
-    a.map(|v| v / l)
 }
 
 /// Sites binned by voxel cell: sorted by cell (x fastest) and id within a cell, with the

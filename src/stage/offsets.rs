@@ -1020,7 +1020,7 @@ pub fn offsets(
                 let r = ridge_at(&f, q.pos, params, &mut buf);
                 q.ridge = r.map(|r| r.0);
                 if let Some((_, axis)) = r
-                    && dot3(axis.dir, e.normal).abs() >= THIN_AXIS_COS
+                    && crate::geom::dot(axis.dir, e.normal).abs() >= THIN_AXIS_COS
                 {
                     *c = (0..3)
                         .map(|a| (axis.centre[a] - e.pos[a]) * params.spacing[a] * e.normal[a])
@@ -1050,10 +1050,6 @@ pub fn offsets(
         shifts,
         centres,
     }
-}
-
-fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// What [`offsets`] finds for a brick's edge-points, one entry per point.
@@ -1107,9 +1103,8 @@ pub fn thin_face_shift(
 /// maxima of `|g|` apart, to about `±σ` from its middle whatever its width). Blur keeps a
 /// part's area, so its width is `w = A/(v_part − b)` with `A` and `b` its ridge's area and
 /// base and `v_part` the material's value, and its faces lie `w/2` either side of the
-/// ridge's middle. `side` is the side (0: `+n`) whose offset-point stands on the ridge,
-/// `centre` the distance along `n` from the edge-point to the ridge's middle, `values` the
-/// values of the part's and the other side's materials. `None` where this does not hold
+/// ridge's middle. `centre` is the distance along `n` from the edge-point to the ridge's
+/// middle, `values` the values of the part's and the other side's materials. `None` where this does not hold
 /// together: the base is not the other material, the part is not thin, or the face would
 /// move further than the middle is.
 pub fn thin_shift(ridge: &Ridge, centre: f32, values: [f64; 2], d: f64) -> Option<f64> {
@@ -1488,19 +1483,17 @@ mod tests {
                 }
             }
         }
-        // Wide parts are left where they are.
-        let v = volume(&ext, |x| plate(x, 0, 8.0, 8.0, 29000.0, 1000.0, sigma));
-        let e = EdgeInput {
-            pos: [plate_edge(8.0, 8.0, sigma), 0.0, 0.0],
-            normal: [1.0, 0.0, 0.0],
-            gmag: 5000.0,
-        };
-        let o = offsets(&v, &ext, &[e], &params(Some(sigma)));
-        assert!(
-            o.pairs[0][0].ridge.is_none_or(|r| {
-                thin_shift(&r, o.centres[0][0], [30000.0, 1000.0], 1.0).is_none()
-            })
-        );
+        // A part whose ridge comes within 10 % of its contrast (a plate of 3.5σ) is wide
+        // enough for its edge-points to sit on its faces: left where they are; 3σ is moved.
+        for (width, moved) in [(3.5 * sigma, false), (3.0 * sigma, true)] {
+            let r = Ridge {
+                peak: (29000.0 * erf(width / (2.0 * std::f64::consts::SQRT_2 * sigma))) as f32,
+                area: (29000.0 * width) as f32,
+                base: 1000.0,
+            };
+            let got = thin_shift(&r, 2.0 * sigma as f32, [30000.0, 1000.0], 1.0);
+            assert_eq!(got.is_some(), moved, "width {width}: {got:?}");
+        }
     }
 
     #[test]
