@@ -11,7 +11,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use common::ctmesh;
-use common::figures::{Figures, figures, truth_components};
+use common::figures::{Figures, LABEL_REACH, face, figures, inside_volume, truth_components};
 use ctmesh::mesh::read_ply;
 use ctmesh::phantom::Truth;
 
@@ -160,8 +160,8 @@ const OPEN: &[Open] = &[
         ..open("steel_in_plastic")
     },
     Open {
-        spurious: Some(0.06),
-        labels: Some(0.92),
+        spurious: Some(0.055),
+        labels: Some(0.94),
         ..open("steel_in_al")
     },
     Open {
@@ -171,8 +171,8 @@ const OPEN: &[Open] = &[
     },
     Open {
         components: Some(5),
-        spurious: Some(0.05),
-        labels: Some(0.92),
+        spurious: Some(0.025),
+        labels: Some(0.955),
         ..open("cone_steel_al_poly")
     },
     // Thin walls next to thin gaps, a thin shell, wires: parts under a voxel cannot be held
@@ -312,12 +312,58 @@ fn figures_of_named_scans() {
                 })
                 .collect();
             eprintln!("  {m} faces: median signed {:+.3}", median(s));
+            if std::env::var("CTMESH_DUMP").is_ok() {
+                dump_wrong_faces(&truth.scene, &mesh);
+            }
         }
         eprintln!(
             "  edge-points: {} with two labels, median distance {:.3}, median signed {:+.3}",
             two.len(),
             median(distance),
             median(points_signed)
+        );
+    }
+}
+
+/// Development (`CTMESH_DUMP` set): where a mesh's spurious and mislabelled area lies, by
+/// 4-voxel cell and material pair, the largest 25 first.
+fn dump_wrong_faces(scene: &ctmesh::phantom::Scene, mesh: &ctmesh::mesh::Mesh) {
+    use std::collections::BTreeMap;
+    // (cell, front, back) → (area, spurious area, mislabelled area)
+    type Cell = ([i64; 3], u8, u8);
+    let mut cells: BTreeMap<Cell, (f64, f64, f64)> = BTreeMap::new();
+    for k in 0..mesh.faces.len() {
+        let Some(f) = face(mesh, k) else { continue };
+        if !inside_volume(scene, f.centroid) {
+            continue;
+        }
+        let c = f.centroid;
+        let spurious = scene.distance_to_interface(c) > 1.0;
+        let at = |s: f64| scene.material_at(std::array::from_fn(|a| c[a] + s * f.normal[a]));
+        let (front, back) = (mesh.front[k] as usize, mesh.back[k] as usize);
+        let right = LABEL_REACH
+            .iter()
+            .any(|&t| at(t) == front && at(-t) == back);
+        let key = (
+            c.map(|x| (x / 4.0).floor() as i64),
+            mesh.front[k],
+            mesh.back[k],
+        );
+        let e = cells.entry(key).or_default();
+        e.0 += f.area;
+        if spurious {
+            e.1 += f.area;
+        }
+        if !right {
+            e.2 += f.area;
+        }
+    }
+    let mut v: Vec<_> = cells.into_iter().filter(|(_, e)| e.1 + e.2 > 0.0).collect();
+    v.sort_by(|a, b| (b.1.1 + b.1.2).total_cmp(&(a.1.1 + a.1.2)));
+    for ((cell, f, b), (area, sp, wrong)) in v.iter().take(25) {
+        eprintln!(
+            "    cell {:?} front {f} back {b}: area {area:.1} spurious {sp:.1} mislabelled {wrong:.1}",
+            cell.map(|x| x * 4)
         );
     }
 }

@@ -624,6 +624,7 @@ pub fn edges_and_labels_in(
         sigma: raw_sigma,
         noise: report.noise_scale * std::f64::consts::SQRT_2 * d,
         material_values: cfg.materials.iter().map(|m| m.value).collect(),
+        material_tols: cfg.materials.iter().map(|m| m.tol).collect(),
     };
     let ogrid = BrickGrid::new(info.dims, cfg.run.brick, oparams.halo());
     let mut offs: Spill<[PackedOffset; 2]> =
