@@ -10,8 +10,19 @@ use crate::pipeline::ProgressMode;
 #[derive(Debug, Parser)]
 #[command(
     name = "ctmesh",
-    version,
-    about = "Multi-material interface meshes from industrial CT volumes"
+    version = crate::VERSION,
+    about = "Multi-material interface meshes from industrial CT volumes",
+    long_about = "Multi-material interface meshes from industrial CT volumes.
+
+ctmesh finds the interfaces between materials (air, aluminium, steel, plastic, ...) in a CT \
+volume and writes them as one polygon mesh with the material on each side of every face, by \
+the edge-based method of Ohtake & Suzuki. The main job:
+
+    ctmesh extract INPUT -m NAME=VALUE+-TOL [-m ...] -o OUT.ply
+
+'ctmesh info INPUT' suggests the -m flags from the histogram; 'ctmesh demo' runs the whole \
+job on a synthetic volume. Each subcommand's options are on its own page, ctmesh-NAME(1), \
+and in 'ctmesh NAME --help'."
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -32,6 +43,10 @@ pub enum Command {
     Slice(SliceArgs),
     /// A multi-material mesh as a PNG, by a software rasterizer (no GPU, no display).
     Render(RenderArgs),
+    /// Print the shell completion script for bash, zsh, fish, elvish or powershell.
+    Completions(CompletionsArgs),
+    /// Print a man page (ctmesh(1), or ctmesh-SUBCOMMAND(1)), or write them all with --dir.
+    Man(ManArgs),
 }
 
 /// How to read the input: its path, and for headerless raw files their description.
@@ -358,4 +373,23 @@ pub struct RenderArgs {
     pub names: Option<String>,
     #[command(flatten)]
     pub run: RunArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct CompletionsArgs {
+    /// The shell to complete for.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
+}
+
+#[derive(Debug, Args)]
+pub struct ManArgs {
+    /// The subcommand whose page to print, ctmesh-SUBCOMMAND(1) (default: ctmesh(1), which
+    /// lists the subcommands).
+    #[arg(value_name = "SUBCOMMAND")]
+    pub subcommand: Option<String>,
+    /// Write every page instead, ctmesh.1 and ctmesh-SUBCOMMAND.1 for each subcommand, into
+    /// this folder (created if absent).
+    #[arg(long, value_name = "DIR", conflicts_with = "subcommand")]
+    pub dir: Option<PathBuf>,
 }

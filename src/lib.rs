@@ -20,6 +20,7 @@
 //! | histogram and suggested materials (`ctmesh info`) | [`stats`] |
 //! | analytic test volumes with truth (`ctmesh phantom`) | [`phantom`] |
 //! | the commands behind the binary | [`commands`] |
+//! | shell completions and man pages from the same clap definitions | [`commands::completions`], [`commands::man`] |
 //!
 //! The binary (`src/main.rs`) only parses arguments ([`cli`]), derives the job settings
 //! ([`config`]) and maps errors to exit codes.
@@ -40,3 +41,13 @@ pub mod simd;
 pub mod stage;
 pub mod stats;
 pub mod volume;
+
+/// The crate version and the git commit it was built from, as `ctmesh --version` shows it:
+/// `0.1.0 (commit 82bacde1a2b3)`, or `(commit unknown)` for a build outside git (`build.rs`
+/// says where the commit comes from).
+pub const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("CTMESH_COMMIT"),
+    ")"
+);
