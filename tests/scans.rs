@@ -165,7 +165,6 @@ const OPEN: &[Open] = &[
         ..open("steel_in_al")
     },
     Open {
-        labels: Some(0.99),
         median: Some(0.050),
         ..open("cone_al_block")
     },
