@@ -935,7 +935,7 @@ impl StepFit {
 /// material's value within its tolerance), the shoulder's level is that material's value
 /// and the crossing may lie up to [`SHOULDER_MAX_SHIFT`]·`d` toward it: on a cone-beam scan
 /// of an aluminium block with steel parts, whose bottom face lies 24 voxels off the central
-/// plane and spreads over eight, the spurious interface area falls from 4.7 % to 2.1 %
+/// plane and spreads over eight, the spurious interface area falls from 4.7 % to 2.2 %
 /// (ISO50 1.8 %).
 fn half_level(
     f: &Fields,
@@ -945,6 +945,13 @@ fn half_level(
 ) -> Option<f64> {
     let d = prm.d();
     let at = |x: [f64; 3], t: f64| f.value_along(x, e.normal, t);
+    // Whether a value lies within the tolerance of the given material nearest it.
+    let on_material = |v: f64| {
+        let j = nearest_material(v, &prm.material_values);
+        prm.material_tols
+            .get(j)
+            .is_some_and(|&tol| (v - prm.material_values[j]).abs() <= tol)
+    };
     // A side's level, and where it stands on a shoulder, the level beyond it.
     let level = |q: &OffsetPoint, side: f64| -> (f64, Option<f64>) {
         let local = (0..HALF_LEVEL_SAMPLES)
@@ -963,11 +970,14 @@ fn half_level(
         // climbing (descending on the −n side) until it reaches, within its tolerance, the
         // given material's value next beyond the reading — that value is the level. (A
         // thin part's ridge turns back before.)
-        let shoulder = match q.stop {
-            Stop::Capped => true,
-            Stop::Reversed => q.gmag as f64 >= SHOULDER_GMAG * e.gmag as f64,
-            _ => false,
-        };
+        // A reading on a material (within its tolerance) is that material's flat, as in a
+        // thin layer between two others: no shoulder.
+        let shoulder = !on_material(q.value as f64)
+            && match q.stop {
+                Stop::Capped => true,
+                Stop::Reversed => q.gmag as f64 >= SHOULDER_GMAG * e.gmag as f64,
+                _ => false,
+            };
         let beyond = material_beyond(local, side, &prm.material_values)
             .filter(|_| shoulder)
             .filter(|&j| {
@@ -986,12 +996,6 @@ fn half_level(
     };
     let (hi, lo) = (level(&pair[0], 1.0), level(&pair[1], -1.0));
     // One wide step between two materials: the other side stands on its material's flat.
-    let on_material = |v: f64| {
-        let j = nearest_material(v, &prm.material_values);
-        prm.material_tols
-            .get(j)
-            .is_some_and(|&tol| (v - prm.material_values[j]).abs() <= tol)
-    };
     let (hi, hi_wide, lo, lo_wide) = match (hi, lo) {
         ((_, Some(h)), (l, None)) if on_material(l) => (h, true, l, false),
         ((h, None), (_, Some(l))) if on_material(h) => (h, false, l, true),
@@ -1498,6 +1502,45 @@ mod tests {
         prm.material_tols = vec![1500.0, 1500.0];
         let o = offsets(&v, &ext, &[e], &prm);
         assert!(first + (o.shifts[0] as f64) < face - 0.5, "{:?}", o.shifts);
+    }
+
+    #[test]
+    fn a_descent_that_stops_on_a_thin_layer_of_a_material_reads_no_shoulder() {
+        // Air, two voxels of aluminium, steel: the + side's descent stops on the aluminium
+        // with |g| still high (the steel's rise begins), and beyond it the profile climbs to
+        // the steel. The reading is aluminium's, so the air face keeps its local half level
+        // (pulled a little by the steel's rise) and is not moved onto the steel's.
+        let ext = Extent::new([-12, -6, -6], [28, 6, 6]);
+        let sigma = 0.6;
+        let v = volume(&ext, |x| {
+            1000.0 + 5500.0 * phi(x[0] / sigma) + 23500.0 * phi((x[0] - 2.0) / sigma)
+        });
+        let f = Fields::new(&v, &ext, [1.0; 3]);
+        let e = EdgeInput {
+            pos: [0.0; 3],
+            normal: [1.0, 0.0, 0.0],
+            gmag: 4000.0,
+        };
+        let side = |x: f64, stop: Stop| OffsetPoint {
+            pos: [x, 0.0, 0.0],
+            value: f.value([x, 0.0, 0.0]),
+            gmag: 4000.0,
+            ridge: None,
+            step_sigma: None,
+            steps: 2,
+            stop,
+        };
+        let pair = [side(0.9, Stop::Reversed), side(-2.5, Stop::Flat)];
+        let mut prm = params(Some(sigma));
+        prm.material_values = vec![1000.0, 6500.0, 30000.0];
+        prm.material_tols = vec![1000.0, 1000.0, 1000.0];
+        let t = half_level(&f, &e, &pair, &prm).unwrap();
+        assert!(t < 1.0, "the air face pulled toward the steel: {t}");
+        // Read as between materials (aluminium without a tolerance), the same descent is a
+        // shoulder of a step from air to steel, whose half level lies in the steel's rise.
+        prm.material_tols = vec![1000.0, 0.0, 1000.0];
+        let t = half_level(&f, &e, &pair, &prm);
+        assert!(t.is_some_and(|t| t > 1.5), "{t:?}");
     }
 
     #[test]
