@@ -205,13 +205,21 @@ pub struct ExtractArgs {
     pub input: InputArgs,
     #[command(flatten)]
     pub materials: MaterialArgs,
-    /// Output mesh: .ply (multi-material), .obj (a group per material pair) or .stl (one
-    /// closed STL per material, OUT_NAME.stl beside OUT.stl).
+    /// Output mesh: .ply (multi-material), .vtp (VTK XML PolyData for ParaView, the
+    /// materials as cell arrays), .obj (a group per material pair) or .stl (one closed solid
+    /// per material, NAME.stl beside OUT.stl).
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: Option<PathBuf>,
     /// Write the PLY as text.
     #[arg(long)]
     pub ascii: bool,
+    /// With a .ply output: also red, green, blue per face, the colour of its material pair
+    /// (the colours of ctmesh render), for MeshLab and other viewers.
+    #[arg(long)]
+    pub colors: bool,
+    /// With a .stl output: write only these materials' solids (default: every material's).
+    #[arg(long, value_name = "NAME,NAME,...")]
+    pub stl_materials: Option<String>,
     /// Also write the kept edge-points: a PLY of vertices with normals, |g| and side labels.
     #[arg(long, value_name = "E.ply")]
     pub edge_points: Option<PathBuf>,

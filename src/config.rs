@@ -241,6 +241,7 @@ pub fn open_options(a: &InputArgs) -> Result<OpenOptions, ConfigError> {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MeshFormat {
     Ply,
+    Vtp,
     Obj,
     Stl,
 }
@@ -256,6 +257,10 @@ pub struct ExtractConfig {
     pub warnings: Vec<String>,
     pub output: Option<(PathBuf, MeshFormat)>,
     pub ascii: bool,
+    /// `--colors`: a PLY with the material pair's colour per face.
+    pub colors: bool,
+    /// `--stl-materials`: the materials whose STL is written (default: all), in that order.
+    pub stl_materials: Option<Vec<u8>>,
     pub edge_points: Option<PathBuf>,
     pub labels: Option<PathBuf>,
     pub method: Method,
@@ -305,6 +310,31 @@ fn output_path(
     }
 }
 
+/// `--stl-materials NAME,…`: material names, each once, as indices into `materials`.
+fn stl_materials(list: &str, materials: &[Material]) -> Result<Vec<u8>, ConfigError> {
+    let mut out: Vec<u8> = Vec::new();
+    for name in list.split(',').map(str::trim) {
+        let Some(j) = materials.iter().position(|m| m.name == name) else {
+            let known: Vec<&str> = materials.iter().map(|m| m.name.as_str()).collect();
+            return Err(flag_error(
+                "--stl-materials",
+                format!(
+                    "'{name}' is not a material of the job (expected names among {})",
+                    known.join(", ")
+                ),
+            ));
+        };
+        if out.contains(&(j as u8)) {
+            return Err(flag_error(
+                "--stl-materials",
+                format!("'{name}' is given twice"),
+            ));
+        }
+        out.push(j as u8);
+    }
+    Ok(out)
+}
+
 /// The materials of `-m` flags and `--materials FILE.toml`, the file's first; not yet
 /// validated (see [`materials::validate`]).
 pub fn read_materials(m: &MaterialArgs) -> anyhow::Result<Vec<Material>> {
@@ -329,8 +359,9 @@ impl ExtractConfig {
         let output = match &a.output {
             None => None,
             Some(p) => {
-                let f = match output_path("-o/--output", p, &["ply", "obj", "stl"])? {
+                let f = match output_path("-o/--output", p, &["ply", "vtp", "obj", "stl"])? {
                     "ply" => MeshFormat::Ply,
+                    "vtp" => MeshFormat::Vtp,
                     "obj" => MeshFormat::Obj,
                     _ => MeshFormat::Stl,
                 };
@@ -350,8 +381,27 @@ impl ExtractConfig {
         if let Some(p) = &a.labels {
             output_path("--labels", p, &["nrrd"])?;
         }
+        let format = output.as_ref().map(|o| o.1);
+        if a.colors && format != Some(MeshFormat::Ply) {
+            return Err(flag_error(
+                "--colors",
+                "face colours are written into a .ply output: give -o OUT.ply",
+            )
+            .into());
+        }
+        if let Some(list) = &a.stl_materials {
+            if format != Some(MeshFormat::Stl) {
+                return Err(flag_error(
+                    "--stl-materials",
+                    "chooses the solids of a .stl output: give -o DIR/OUT.stl",
+                )
+                .into());
+            }
+            cfg.stl_materials = Some(stl_materials(list, &cfg.materials)?);
+        }
         cfg.output = output;
         cfg.ascii = a.ascii;
+        cfg.colors = a.colors;
         cfg.edge_points = a.edge_points.clone();
         cfg.labels = a.labels.clone();
         cfg.method = a.method;
@@ -405,6 +455,8 @@ impl ExtractConfig {
             warnings,
             output: None,
             ascii: false,
+            colors: false,
+            stl_materials: None,
             edge_points: None,
             labels: None,
             method: Method::Edge,

@@ -35,6 +35,7 @@ fn one_line(stderr: &str) -> &str {
     let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
     assert_eq!(lines.len(), 1, "expected one line on stderr, got: {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
+    common::assert_said_once(lines[0]);
     lines[0]
 }
 
@@ -335,7 +336,29 @@ fn bad_extract_flags_give_one_line_naming_the_flag() {
         ),
         (
             vec!["-o".into(), out("m.xyz")],
-            "expected a .ply, .obj or .stl file",
+            "expected a .ply, .vtp, .obj or .stl file",
+        ),
+        (
+            vec!["-o".into(), out("m.obj"), "--colors".into()],
+            "--colors",
+        ),
+        (
+            vec![
+                "-o".into(),
+                out("m.stl"),
+                "--stl-materials".into(),
+                "al,wood".into(),
+            ],
+            "--stl-materials: 'wood' is not a material",
+        ),
+        (
+            vec![
+                "-o".into(),
+                out("m.ply"),
+                "--stl-materials".into(),
+                "al".into(),
+            ],
+            "--stl-materials",
         ),
         (vec!["-o".into(), out("missing/m.ply")], "does not exist"),
         (vec!["--labels".into(), out("l.raw")], "--labels"),

@@ -7,8 +7,8 @@ use std::path::Path;
 
 use ctmesh::grid::{BrickGrid, Extent, global_index};
 use ctmesh::mesh::{
-    Frame, Mesh, MeshPiece, PlyFormat, check, check_surface, merge, write_obj, write_ply,
-    write_ply_to, write_stl,
+    Frame, Mesh, MeshPiece, OUTSIDE, PlyFormat, check, check_surface, merge, solids, write_obj,
+    write_ply, write_ply_to, write_stl,
 };
 use ctmesh::stage::contour::{
     ContourParams, ContourScratch, ContourStats, ImplicitField, LABEL_HALO, LabelBrick, Outside,
@@ -147,6 +147,32 @@ fn assert_valid(mesh: &Mesh, what: &str) {
     let c = check(mesh);
     let p = c.problems();
     assert!(p.is_empty(), "{what}: {p:?}");
+}
+
+/// The solids of `pieces` (box closure included, outside labelled [`OUTSIDE`]): every
+/// material's faces and the outside's are closed, edge-manifold and oriented (the checker
+/// sees the outside as one more material: the whole box), every material present encloses a
+/// positive volume, and the materials' volumes add up to the volume the box surface
+/// encloses. Returns the solids.
+fn assert_solids(pieces: Vec<MeshPiece>, frame: &Frame, materials: u8, what: &str) -> Mesh {
+    let s = solids(pieces, frame).unwrap();
+    let c = check(&s);
+    let p = c.problems();
+    assert!(p.is_empty(), "{what}: solids: {p:?}\n{}", zero_area(&s));
+    let total: f64 = (0..materials)
+        .filter(|&j| c.material(j).is_some())
+        .map(|j| {
+            let v = enclosed_volume(&s, j);
+            assert!(v > 0.0, "{what}: material {j} encloses {v}");
+            v
+        })
+        .sum();
+    let outside = -enclosed_volume(&s, OUTSIDE);
+    assert!(
+        (total - outside).abs() <= 1e-6 * outside.abs().max(1.0),
+        "{what}: the materials enclose {total}, the box {outside}"
+    );
+    s
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -582,6 +608,11 @@ fn check_labels(
         "{what} (dims {dims:?}, {outside:?}): {p:?}\n{}labels {labels:?}",
         zero_area(&mesh)
     );
+    if outside != Outside::Open {
+        let (p, _) = pieces(dims, &labels, &field, &params, dims);
+        let what = format!("{what} (dims {dims:?}, {outside:?}), labels {labels:?}");
+        assert_solids(p, &Frame::voxel(), materials, &what);
+    }
     assert_eq!(stats.open_edges, 0, "{what}");
     assert_eq!(stats.midpoint_fallbacks + stats.inconsistent_crossings, 0);
     (mesh, stats)
@@ -778,7 +809,9 @@ fn check_packed(block: [u64; 3], blocks: &[Vec<u8>], materials: u8, pad: u8, wha
         ..ContourParams::default()
     };
     let (mesh, _) = mesh_of(dims, &labels, &field, &params);
-    if check(&mesh).problems().is_empty() {
+    let (p, _) = pieces(dims, &labels, &field, &params, dims);
+    let solid = solids(p, &Frame::voxel()).unwrap();
+    if check(&mesh).problems().is_empty() && check(&solid).problems().is_empty() {
         return;
     }
     let bd = block.map(|d| d + 2);
@@ -935,14 +968,25 @@ fn merged_mesh_is_byte_identical_for_every_brick_shape_and_piece_order() {
             assert_valid(&reference, "seam volume");
         }
         let bytes = ply_bytes(&reference);
+        let (whole, _) = pieces(dims, &labels, &field, &params, dims);
+        let solid = if outside == Outside::Label(0) {
+            assert_solids(whole, &frame, 3, "seam volume")
+        } else {
+            solids(whole, &frame).unwrap()
+        };
         for core in [[16, 16, 16], [5, 7, 9], [17, 23, 31], [1, 2, 3]] {
             let (p, stats) = pieces(dims, &labels, &field, &params, core);
             // Every count, crossings included, is brick-shape invariant.
             assert_eq!(stats, whole_stats, "core {core:?}");
-            let m = merge(p, &frame).unwrap();
+            let m = merge(p.clone(), &frame).unwrap();
             assert!(
                 ply_bytes(&m) == bytes,
                 "core {core:?}, {outside:?}: PLY differs"
+            );
+            // The solids too, box closure included.
+            assert!(
+                solids(p, &frame).unwrap() == solid,
+                "core {core:?}, {outside:?}: solids differ"
             );
         }
         // Pieces computed out of order (reverse), then merged in brick order and in reverse.
@@ -972,14 +1016,21 @@ fn every_key_has_one_owner_and_positions_are_unique() {
     for (i, piece) in p.iter().enumerate() {
         assert!(piece.vertices.windows(2).all(|w| w[0].0 < w[1].0));
         assert!(piece.quads.windows(2).all(|w| w[0].edge < w[1].edge));
-        for v in &piece.vertices {
+        assert!(piece.closure_vertices.windows(2).all(|w| w[0].0 < w[1].0));
+        assert!(
+            piece
+                .closure_quads
+                .windows(2)
+                .all(|w| w[0].edge < w[1].edge)
+        );
+        for v in piece.vertices.iter().chain(&piece.closure_vertices) {
             assert!(owner.insert(v.0, i).is_none(), "key {} emitted twice", v.0);
         }
     }
     // Every referenced key is owned by a brick with an index ≤ the referencing one, so a
     // streaming merge in brick order has every vertex by the time a polygon needs it.
     for (i, piece) in p.iter().enumerate() {
-        for q in &piece.quads {
+        for q in piece.quads.iter().chain(&piece.closure_quads) {
             for k in q.cells.iter().chain(q.splits.iter()) {
                 if *k != ctmesh::mesh::NO_VERTEX {
                     assert!(owner[k] <= i, "key {k} owned by a later brick");
@@ -1194,15 +1245,6 @@ fn read_ply(bytes: &[u8]) -> Mesh {
     m
 }
 
-fn sphere_mesh(frame: &Frame) -> (Mesh, f64) {
-    let dims = [20, 20, 20];
-    let (c, r) = ([9.4, 9.7, 10.1], 6.3);
-    let field = sphere_field(c, r);
-    let labels = argmax_labels(dims, &field, 2);
-    let (p, _) = pieces(dims, &labels, &field, &ContourParams::default(), [8, 8, 8]);
-    (merge(p, frame).unwrap(), r)
-}
-
 #[test]
 fn ply_round_trips_in_binary_and_ascii_with_the_contract_header() {
     let dir = tempfile::tempdir().unwrap();
@@ -1325,7 +1367,12 @@ fn stl_per_material_is_closed_oriented_outward_and_named_after_the_material() {
         origin: [5.0, 0.0, -1.0],
         spacing: [0.4, 0.4, 0.4],
     };
-    let (mesh, r) = sphere_mesh(&frame);
+    let dims = [20, 20, 20];
+    let (c, r) = ([9.4, 9.7, 10.1], 6.3);
+    let field = sphere_field(c, r);
+    let labels = argmax_labels(dims, &field, 2);
+    let (p, _) = pieces(dims, &labels, &field, &ContourParams::default(), [8, 8, 8]);
+    let mesh = solids(p, &frame).unwrap();
     let names = vec!["air".to_string(), "ball".to_string()];
     let paths = write_stl(&dir.path().join("whatever.stl"), &mesh, &names).unwrap();
     assert_eq!(
@@ -1365,10 +1412,14 @@ fn stl_per_material_is_closed_oriented_outward_and_named_after_the_material() {
         }
         let s = check_surface(&faces);
         assert!(s.is_closed_manifold(), "{}: {s:?}", p.display());
-        assert_eq!((s.components, s.euler), (1, 2));
-        // Outward: the ball encloses +V, the air around it −V.
+        // The ball: one sphere. The air: the box (its outer shell, closed by the box
+        // closure half a voxel outside the outer voxel centres) around the ball's cavity.
+        let shells = if j == 1 { (1, 2) } else { (2, 4) };
+        assert_eq!((s.components, s.euler), shells, "{}", p.display());
+        // Outward: the ball encloses +V, the air the box less the ball.
         let truth = 4.0 / 3.0 * std::f64::consts::PI * (r * 0.4f64).powi(3);
-        let want = if j == 1 { truth } else { -truth };
+        let box_volume = (20.0f64 * 0.4).powi(3);
+        let want = if j == 1 { truth } else { box_volume - truth };
         assert!(
             (vol / want - 1.0).abs() < 0.02,
             "{}: volume {vol}, want {want}",

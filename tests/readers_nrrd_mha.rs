@@ -9,6 +9,8 @@
 //! must exit non-zero with exactly one stderr line naming the file and the field at fault,
 //! and never panic.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -523,10 +525,11 @@ fn run_bad(cases: Vec<Bad>) {
             && !stderr.contains("backtrace")
             && lines.len() == 1
             && lines[0].contains(c.names)
-            && lines[0].contains(c.field);
+            && lines[0].contains(c.field)
+            && common::repeated_clause(lines[0]).is_none();
         if !ok {
             failures.push(format!(
-                "{} (exit {:?}): expected one line with '{}' and '{}', got: {stderr}",
+                "{} (exit {:?}): expected one line with '{}' and '{}', each thing said once, got: {stderr}",
                 c.name,
                 out.status.code(),
                 c.names,

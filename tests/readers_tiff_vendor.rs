@@ -5,6 +5,8 @@
 //! `volume::open` + `read_box`, with dims, dtype, spacing and origin. Bad inputs run through
 //! the binary: non-zero exit, one stderr line naming the file and the field or slice.
 
+mod common;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -259,6 +261,7 @@ fn info_error(rel: &str) -> String {
         1,
         "{rel}: expected one stderr line, got {stderr:?}"
     );
+    common::assert_said_once(lines[0]);
     lines[0].to_string()
 }
 

@@ -1,6 +1,7 @@
 //! `ctmesh demo`: the README's first command. Makes the three-material phantom (air,
 //! aluminium, steel with triple junctions), describes it, and runs the whole job on it — the
-//! edge-based method and the ISO50 baseline — writing everything into `--dir`, and draws
+//! edge-based method (as PLY, STL solids, VTK PolyData and a coloured PLY) and the ISO50
+//! baseline — writing everything into `--dir`, and draws
 //! the README's pictures of it: the middle z-slice of the edge run (`three_slice.png`),
 //! the edge mesh rendered (`three_render.png`) and the histogram with the materials'
 //! ranges (`three_histogram.png`).
@@ -91,6 +92,19 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     a.extend(common.iter().cloned());
     a.extend(["-o".into(), p("three.stl")]);
     run_cli(&a)?;
+    // The same mesh for other viewers: ParaView (VTK XML PolyData with the materials as
+    // cell arrays) and MeshLab (a PLY with the pairs' colours per face).
+    for (out, extra) in [("three.vtp", None), ("three_colors.ply", Some("--colors"))] {
+        let mut a: Vec<String> = vec![
+            "ctmesh".into(),
+            "extract".into(),
+            volume.display().to_string(),
+        ];
+        a.extend(common.iter().cloned());
+        a.extend(["-o".into(), p(out)]);
+        a.extend(extra.map(String::from));
+        run_cli(&a)?;
+    }
     let iso_out = p("three_iso.ply");
     let mut a: Vec<String> = vec![
         "ctmesh".into(),
@@ -118,10 +132,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         );
     }
     println!(
-        "   one closed STL per material: {}",
+        "   one closed solid (STL) per material: {}",
         ["air", "aluminium", "steel"]
             .map(|m| p(&format!("{m}.stl")))
             .join(", ")
+    );
+    println!(
+        "   for ParaView: {}; coloured by material pair (MeshLab): {}",
+        p("three.vtp"),
+        p("three_colors.ply")
     );
 
     // The pictures: what the edge run saw and made.

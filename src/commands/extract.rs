@@ -8,8 +8,8 @@ use crate::config::{ExtractConfig, MeshFormat};
 use crate::mesh::obj::write_obj;
 use crate::mesh::ply::{PlyFormat, PlyWriter};
 use crate::mesh::points::{PointRecord, write_points_from};
-use crate::mesh::stl::write_stl;
-use crate::mesh::{Mesh, MeshError, MeshOut};
+use crate::mesh::stl::write_stl_of;
+use crate::mesh::{Beyond, Mesh, MeshError, MeshOut, Solids, VtpWriter};
 use crate::pipeline::Halt;
 use crate::pipeline::extract::{self, EdgeResult};
 use crate::pipeline::extract::{ExtractError, MeshReport};
@@ -134,12 +134,14 @@ fn label_writer(cfg: &ExtractConfig, vol: &dyn Volume) -> Result<Option<NrrdBric
     ))
 }
 
-/// Where the mesh goes as it is welded: a PLY streams straight to its file; OBJ and STL
-/// (grouped by material pair, or one file per material) are written from the mesh in
-/// memory; with only --labels asked, nowhere.
+/// Where the mesh goes as it is welded: a PLY or VTP streams straight to its file; OBJ
+/// (grouped by material pair) and STL (one solid per material, the box closure included)
+/// are written from the mesh in memory; with only --labels asked, nowhere.
 enum MeshOutput {
     Ply(PlyWriter),
-    Memory(Mesh),
+    Vtp(Box<VtpWriter>),
+    Obj(Mesh),
+    Stl(Solids),
     Nowhere,
 }
 
@@ -152,35 +154,61 @@ impl MeshOutput {
                 } else {
                     PlyFormat::BinaryLittleEndian
                 };
-                MeshOutput::Ply(PlyWriter::create(path, f)?)
+                MeshOutput::Ply(PlyWriter::create(path, f)?.colored(cfg.colors))
             }
-            Some(_) => MeshOutput::Memory(Mesh::default()),
+            Some((path, MeshFormat::Vtp)) => {
+                let names: Vec<String> = cfg.materials.iter().map(|m| m.name.clone()).collect();
+                MeshOutput::Vtp(Box::new(VtpWriter::create(path, &names)?))
+            }
+            Some((_, MeshFormat::Obj)) => MeshOutput::Obj(Mesh::default()),
+            Some((_, MeshFormat::Stl)) => MeshOutput::Stl(Solids::new()),
             None => MeshOutput::Nowhere,
         })
+    }
+
+    fn sink(&mut self) -> Option<&mut dyn MeshOut> {
+        match self {
+            MeshOutput::Ply(w) => Some(w),
+            MeshOutput::Vtp(w) => Some(w.as_mut()),
+            MeshOutput::Obj(m) => Some(m),
+            MeshOutput::Stl(s) => Some(s),
+            MeshOutput::Nowhere => None,
+        }
     }
 }
 
 impl MeshOut for MeshOutput {
     fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
-        match self {
-            MeshOutput::Ply(w) => w.begin(vertices, faces),
-            MeshOutput::Memory(m) => m.begin(vertices, faces),
-            MeshOutput::Nowhere => Ok(()),
-        }
+        self.sink().map_or(Ok(()), |s| s.begin(vertices, faces))
     }
     fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
-        match self {
-            MeshOutput::Ply(w) => w.vertex(p),
-            MeshOutput::Memory(m) => m.vertex(p),
-            MeshOutput::Nowhere => Ok(()),
-        }
+        self.sink().map_or(Ok(()), |s| s.vertex(p))
     }
     fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
-        match self {
-            MeshOutput::Ply(w) => w.face(t, front, back),
-            MeshOutput::Memory(m) => m.face(t, front, back),
-            MeshOutput::Nowhere => Ok(()),
-        }
+        self.sink().map_or(Ok(()), |s| s.face(t, front, back))
+    }
+    fn box_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        self.sink()
+            .map_or(Ok(()), |s| s.box_face(t, front, back, beyond))
+    }
+    fn closure_vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.sink().map_or(Ok(()), |s| s.closure_vertex(p))
+    }
+    fn closure_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        self.sink()
+            .map_or(Ok(()), |s| s.closure_face(t, front, back, beyond))
     }
 }
 
@@ -194,11 +222,12 @@ fn finish(
     let names: Vec<String> = cfg.materials.iter().map(|m| m.name.clone()).collect();
     match (out, &cfg.output) {
         (MeshOutput::Ply(w), _) => w.commit()?,
-        (MeshOutput::Memory(mesh), Some((path, MeshFormat::Obj))) => {
-            write_obj(path, &mesh, &names)?
-        }
-        (MeshOutput::Memory(mesh), Some((path, _))) => {
-            write_stl(path, &mesh, &names)?;
+        (MeshOutput::Vtp(w), _) => w.commit()?,
+        (MeshOutput::Obj(mesh), Some((path, _))) => write_obj(path, &mesh, &names)?,
+        (MeshOutput::Stl(solids), Some((path, _))) => {
+            let all: Vec<u8> = (0..names.len() as u8).collect();
+            let which = cfg.stl_materials.as_deref().unwrap_or(&all);
+            write_stl_of(path, &solids.finish(), &names, which)?;
         }
         _ => {}
     }

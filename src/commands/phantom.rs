@@ -79,7 +79,7 @@ pub fn generate(
     }
     let io = |path: &Path| {
         let path = path.to_path_buf();
-        move |e: std::io::Error| PhantomError::Io { path, source: e }
+        move |e: std::io::Error| PhantomError::Io { path, error: e }
     };
     let comments = vec![format!(
         "ctmesh phantom '{}'; truth in {}",

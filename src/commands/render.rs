@@ -77,8 +77,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .into());
     }
     let run = RunConfig::from_args(&args.run)?;
-    // The error names the file and its cause already; its source would repeat the cause.
-    let mesh = read_ply(&args.mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mesh = read_ply(&args.mesh)?;
     if mesh.faces.is_empty() {
         eprintln!(
             "ctmesh: warning: {} has no faces; the picture is empty",

@@ -97,7 +97,6 @@ pub fn run(args: &SliceArgs) -> Result<()> {
 
     let (segments, marks, source) = match &args.mesh {
         Some(mp) => {
-            // The error names the file and its cause; its source would repeat the cause.
             let mesh = read_ply(mp).map_err(|e| anyhow!("--mesh: {e}"))?;
             let segments = section(&mesh, &frame, &plane);
             let marks = match &args.edge_points {

@@ -28,11 +28,37 @@
 //! cells that share only this grid edge; a face vertex belongs to exactly two polygons, and
 //! their other vertices differ), so triangulating never makes an edge non-manifold. The
 //! winding is kept, so every triangle's normal points from `back` into `front`.
+//!
+//! **The box closure.** Besides the interface mesh a piece carries the faces that close the
+//! surrounding material at the volume's box ([`MeshPiece::closure_quads`], with the vertices
+//! only they use, [`MeshPiece::closure_vertices`]; see [`crate::stage::contour`]). They are
+//! welded and triangulated by the same rules, in the same global orders, and handed to
+//! [`MeshOut::closure_vertex`] / [`MeshOut::closure_face`], which the interface writers
+//! (PLY, VTP, OBJ) ignore: only the per-material solids ([`Solids`], the STL files) use them.
+//! Closure vertices are numbered after all interface vertices.
 
 use super::{Frame, Mesh, MeshError};
 
 /// Marks an absent face vertex in [`Quad::splits`].
 pub const NO_VERTEX: u64 = u64::MAX;
+
+/// Which side of a face lies outside the volume: faces on the volume's box (the caps that
+/// close a material where it meets the box, and the box closure) have one side in the
+/// virtual layer of grid points around the volume.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Beyond {
+    /// Both sides are inside the volume: an interface between two materials.
+    #[default]
+    Neither,
+    /// The `back` side is outside the volume.
+    Back,
+    /// The `front` side is outside the volume.
+    Front,
+}
+
+/// The label of the outside of the volume in [`Solids`]: faces on the volume's box have it
+/// on their outer side. Never a material (there are at most 255, numbered 0 to 254).
+pub const OUTSIDE: u8 = u8::MAX;
 
 /// The polygon dual to one crossed grid edge.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -47,16 +73,24 @@ pub struct Quad {
     pub splits: [u64; 4],
     pub front: u8,
     pub back: u8,
+    /// Whether one side is outside the volume (a face on the volume's box).
+    pub beyond: Beyond,
 }
 
 /// What one brick contributes: the vertices it owns and the polygons of the grid edges it
-/// owns.
+/// owns, and the same for the box closure of the surrounding material.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MeshPiece {
     /// `(key, position in voxel units)`, ascending key.
     pub vertices: Vec<(u64, [f64; 3])>,
     /// Ascending `edge`.
     pub quads: Vec<Quad>,
+    /// Vertices used by the box closure alone, `(key, position)`, ascending key (keys
+    /// distinct from every key of `vertices`).
+    pub closure_vertices: Vec<(u64, [f64; 3])>,
+    /// The box closure's polygons, ascending `edge`; their `cells` and `splits` may name keys
+    /// of `vertices` and of `closure_vertices` (of this piece or another).
+    pub closure_quads: Vec<Quad>,
 }
 
 impl MeshPiece {
@@ -64,7 +98,8 @@ impl MeshPiece {
     pub fn vertices_only(&self) -> MeshPiece {
         MeshPiece {
             vertices: self.vertices.clone(),
-            quads: Vec::new(),
+            closure_vertices: self.closure_vertices.clone(),
+            ..MeshPiece::default()
         }
     }
 }
@@ -81,8 +116,7 @@ pub enum Pass {
 /// Collects pieces (in any order) and welds them.
 #[derive(Default)]
 pub struct Merger {
-    vertices: Vec<(u64, [f64; 3])>,
-    quads: Vec<Quad>,
+    whole: MeshPiece,
 }
 
 impl Merger {
@@ -91,35 +125,146 @@ impl Merger {
     }
 
     pub fn push(&mut self, piece: MeshPiece) {
-        self.vertices.extend(piece.vertices);
-        self.quads.extend(piece.quads);
+        self.whole.vertices.extend(piece.vertices);
+        self.whole.quads.extend(piece.quads);
+        self.whole.closure_vertices.extend(piece.closure_vertices);
+        self.whole.closure_quads.extend(piece.closure_quads);
     }
 
     /// Welds, triangulates and maps to physical coordinates through `frame`.
     pub fn finish(self, frame: &Frame) -> Result<Mesh, MeshError> {
-        let piece = MeshPiece {
-            vertices: self.vertices,
-            quads: self.quads,
-        };
-        let totals = Totals::of(&piece);
         let mut mesh = Mesh::default();
-        let mut whole = piece;
-        merge_slabs(1, totals, frame, &mut mesh, |_, pass| {
+        self.finish_into(frame, &mut mesh)?;
+        Ok(mesh)
+    }
+
+    /// Welds into any [`MeshOut`] (a [`Solids`] to have the box closure too).
+    pub fn finish_into(self, frame: &Frame, out: &mut dyn MeshOut) -> Result<(), MeshError> {
+        let mut whole = self.whole;
+        let totals = Totals::of(&whole);
+        merge_slabs(1, totals, frame, out, |_, pass| {
             Ok::<_, MeshError>(vec![match pass {
                 Pass::Vertices => whole.vertices_only(),
                 Pass::Faces => std::mem::take(&mut whole),
             }])
-        })?;
-        Ok(mesh)
+        })
     }
 }
 
 /// Where a merged mesh goes, vertex by vertex and then face by face (a file written as
 /// it streams, or a [`Mesh`] in memory).
+///
+/// The interface mesh is `begin`, the vertices, then the faces; a face on the volume's box
+/// comes through [`MeshOut::box_face`] (by default an ordinary face). Among the vertices
+/// and faces come the box closure's ([`MeshOut::closure_vertex`], numbered after the
+/// interface vertices, and [`MeshOut::closure_face`]), which by default go nowhere.
 pub trait MeshOut {
     fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError>;
     fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError>;
     fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError>;
+    /// A face of the interface mesh on the volume's box: the side `beyond` says lies
+    /// outside the volume (its label is the surrounding material's).
+    fn box_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        let _ = beyond;
+        self.face(t, front, back)
+    }
+    /// A vertex of the box closure alone.
+    fn closure_vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        let _ = p;
+        Ok(())
+    }
+    /// A face of the box closure: the surrounding material (both labels) against the
+    /// outside on the side `beyond`.
+    fn closure_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        let _ = (t, front, back, beyond);
+        Ok(())
+    }
+}
+
+/// Every material as a solid: the interface mesh with the outside of the volume labelled
+/// [`OUTSIDE`] on the faces on the box, and the box closure of the surrounding material
+/// appended (its vertices after the interface vertices, its faces after the interface
+/// faces). Each material's faces ([`Mesh::outward_faces`]) then bound exactly that
+/// material's region of the volume: a closed surface enclosing its volume, which is what
+/// the STL files hold.
+#[derive(Default)]
+pub struct Solids {
+    mesh: Mesh,
+    closure_vertices: Vec<[f32; 3]>,
+    closure: Mesh,
+}
+
+impl Solids {
+    pub fn new() -> Solids {
+        Solids::default()
+    }
+
+    /// The solids as one mesh (materials and [`OUTSIDE`]).
+    pub fn finish(self) -> Mesh {
+        let mut m = self.mesh;
+        m.vertices.extend(self.closure_vertices);
+        m.faces.extend(self.closure.faces);
+        m.front.extend(self.closure.front);
+        m.back.extend(self.closure.back);
+        m
+    }
+}
+
+/// `(front, back)` with the side beyond the volume relabelled [`OUTSIDE`].
+fn outside_labels(front: u8, back: u8, beyond: Beyond) -> (u8, u8) {
+    match beyond {
+        Beyond::Neither => (front, back),
+        Beyond::Back => (front, OUTSIDE),
+        Beyond::Front => (OUTSIDE, back),
+    }
+}
+
+impl MeshOut for Solids {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
+        self.mesh.begin(vertices, faces)
+    }
+    fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.mesh.vertex(p)
+    }
+    fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        self.mesh.face(t, front, back)
+    }
+    fn box_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        let (f, b) = outside_labels(front, back, beyond);
+        self.mesh.face(t, f, b)
+    }
+    fn closure_vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.closure_vertices.push(p);
+        Ok(())
+    }
+    fn closure_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        let (f, b) = outside_labels(front, back, beyond);
+        self.closure.face(t, f, b)
+    }
 }
 
 impl MeshOut for Mesh {
@@ -180,11 +325,32 @@ struct SlabVertices {
 }
 
 impl SlabVertices {
-    fn of(pieces: &mut [MeshPiece], base: u64, frame: &Frame) -> Result<SlabVertices, MeshError> {
-        let mut v: Vec<(u64, [f64; 3])> = pieces
+    /// The interface vertices and the closure vertices of a slab's pieces (taken out of
+    /// them), numbered from `bases[0]` and `bases[1]`.
+    fn both(
+        pieces: &mut [MeshPiece],
+        bases: [u64; 2],
+        frame: &Frame,
+    ) -> Result<(SlabVertices, SlabVertices), MeshError> {
+        let v = pieces
             .iter_mut()
             .flat_map(|p| std::mem::take(&mut p.vertices))
             .collect();
+        let c = pieces
+            .iter_mut()
+            .flat_map(|p| std::mem::take(&mut p.closure_vertices))
+            .collect();
+        Ok((
+            SlabVertices::of(v, bases[0], frame)?,
+            SlabVertices::of(c, bases[1], frame)?,
+        ))
+    }
+
+    fn of(
+        mut v: Vec<(u64, [f64; 3])>,
+        base: u64,
+        frame: &Frame,
+    ) -> Result<SlabVertices, MeshError> {
         // Keys are unique, so an unstable sort is deterministic.
         v.sort_unstable_by_key(|v| v.0);
         if let Some(w) = v.windows(2).find(|w| w[0].0 == w[1].0) {
@@ -226,24 +392,31 @@ pub fn merge_slabs<E: From<MeshError>>(
         .into());
     }
     out.begin(totals.vertices, totals.triangles)?;
-    // Vertices.
+    // Vertices: the interface vertices in key order, the closure's numbered after all of
+    // them (also in key order).
     let mut bases = Vec::with_capacity(slabs + 1);
-    let mut base = 0u64;
-    let mut last_key = None;
+    let (mut base, mut closure_base) = (0u64, totals.vertices);
+    let (mut last_key, mut last_closure_key) = (None, None);
     for s in 0..slabs {
         let mut pieces = load(s, Pass::Vertices)?;
-        let v = SlabVertices::of(&mut pieces, base, frame)?;
-        if let (Some(k), Some(&first)) = (last_key, v.keys.first())
-            && first <= k
-        {
-            return Err(MeshError::DuplicateKey { key: first }.into());
+        let (v, c) = SlabVertices::both(&mut pieces, [base, closure_base], frame)?;
+        for (v, last) in [(&v, &mut last_key), (&c, &mut last_closure_key)] {
+            if let (Some(k), Some(&first)) = (*last, v.keys.first())
+                && first <= k
+            {
+                return Err(MeshError::DuplicateKey { key: first }.into());
+            }
+            *last = v.keys.last().copied().or(*last);
         }
-        last_key = v.keys.last().copied().or(last_key);
         for p in &v.written {
             out.vertex(*p)?;
         }
-        bases.push(base);
+        for p in &c.written {
+            out.closure_vertex(*p)?;
+        }
+        bases.push([base, closure_base]);
         base += v.keys.len() as u64;
+        closure_base += c.keys.len() as u64;
     }
     if base != totals.vertices {
         return Err(MeshError::Count {
@@ -253,37 +426,58 @@ pub fn merge_slabs<E: From<MeshError>>(
         }
         .into());
     }
+    if closure_base - totals.vertices > u32::MAX as u64 - totals.vertices {
+        return Err(MeshError::TooManyVertices {
+            count: closure_base,
+        }
+        .into());
+    }
     // Faces.
-    let mut prev = SlabVertices::default();
-    let mut last_edge = None;
+    let mut prev = [SlabVertices::default(), SlabVertices::default()];
+    let mut last_edge = [None, None];
     let mut faces = 0u64;
     let mut tris = Vec::with_capacity(6);
-    for (s, &base) in bases.iter().enumerate() {
+    for (s, &slab_bases) in bases.iter().enumerate() {
         let mut pieces = load(s, Pass::Faces)?;
-        let cur = SlabVertices::of(&mut pieces, base, frame)?;
-        let mut quads: Vec<Quad> = pieces
-            .iter_mut()
-            .flat_map(|p| std::mem::take(&mut p.quads))
-            .collect();
-        quads.sort_unstable_by_key(|q| q.edge);
-        for q in &quads {
-            if last_edge.is_some_and(|e| e >= q.edge) {
-                return Err(MeshError::DuplicateFace { edge: q.edge }.into());
-            }
-            last_edge = Some(q.edge);
-            let lookup = |key: u64| -> Option<VertexAt> {
-                let (slab, i) = match cur.find(key) {
-                    Some(i) => (&cur, i),
-                    None => (&prev, prev.find(key)?),
-                };
+        let (v, c) = SlabVertices::both(&mut pieces, slab_bases, frame)?;
+        let cur = [v, c];
+        let lookup = |key: u64| -> Option<VertexAt> {
+            cur.iter().chain(&prev).find_map(|slab| {
+                let i = slab.find(key)?;
                 Some(((slab.base + i as u64) as u32, slab.phys[i], slab.written[i]))
-            };
-            tris.clear();
-            triangulate(q, &lookup, &mut tris)?;
-            for &t in &tris {
-                out.face(t, q.front, q.back)?;
+            })
+        };
+        for closure in [false, true] {
+            let mut quads: Vec<Quad> = pieces
+                .iter_mut()
+                .flat_map(|p| {
+                    std::mem::take(if closure {
+                        &mut p.closure_quads
+                    } else {
+                        &mut p.quads
+                    })
+                })
+                .collect();
+            quads.sort_unstable_by_key(|q| q.edge);
+            let last = &mut last_edge[closure as usize];
+            for q in &quads {
+                if last.is_some_and(|e| e >= q.edge) {
+                    return Err(MeshError::DuplicateFace { edge: q.edge }.into());
+                }
+                *last = Some(q.edge);
+                tris.clear();
+                triangulate(q, &lookup, closure, &mut tris)?;
+                for &t in &tris {
+                    match (closure, q.beyond) {
+                        (true, _) => out.closure_face(t, q.front, q.back, q.beyond)?,
+                        (false, Beyond::Neither) => out.face(t, q.front, q.back)?,
+                        (false, b) => out.box_face(t, q.front, q.back, b)?,
+                    }
+                }
+                if !closure {
+                    faces += tris.len() as u64;
+                }
             }
-            faces += tris.len() as u64;
         }
         prev = cur;
     }
@@ -304,9 +498,15 @@ type VertexAt = (u32, [f64; 3], [f32; 3]);
 
 /// The triangles of one polygon (see the module doc), as global vertex indices.
 /// `lookup(key)` gives a vertex's index, physical position and position as written.
+///
+/// `closure`: a box-closure polygon, whose diagonals no other polygon of the same solid can
+/// hold (every polygon meeting two of its cells crosses their shared face along the
+/// closure polygon's own edge there), so where every fan from a face vertex makes a
+/// zero-area triangle, a fan from any of its vertices that does not is taken.
 fn triangulate(
     q: &Quad,
     lookup: &dyn Fn(u64) -> Option<VertexAt>,
+    closure: bool,
     tris: &mut Vec<[u32; 3]>,
 ) -> Result<(), MeshError> {
     // (index, key, physical, written) around the polygon.
@@ -363,7 +563,8 @@ fn triangulate(
         // Never a zero-area triangle where a fan from another face vertex avoids it (fans
         // from face vertices are the triangulations that keep every new edge unique).
         if best.iter().any(|&t| flat(t)) {
-            for &s in &at_split[1..splits] {
+            let others = if closure { 0..n } else { 0..0 };
+            for s in at_split[1..splits].iter().copied().chain(others) {
                 let alt = fan(s);
                 if !alt.iter().any(|&t| flat(t)) {
                     best = alt;
@@ -390,6 +591,20 @@ pub fn merge(
     m.finish(frame)
 }
 
+/// Welds `pieces` into the per-material solids: [`Solids`], box closure included.
+pub fn solids(
+    pieces: impl IntoIterator<Item = MeshPiece>,
+    frame: &Frame,
+) -> Result<Mesh, MeshError> {
+    let mut m = Merger::new();
+    for p in pieces {
+        m.push(p);
+    }
+    let mut out = Solids::new();
+    m.finish_into(frame, &mut out)?;
+    Ok(out.finish())
+}
+
 /// Whether a triangle has exactly zero area at the positions written (f32; the products
 /// of f32 differences are exact in f64, so the test is exact).
 fn zero_area(p: [[f32; 3]; 3]) -> bool {
@@ -414,6 +629,7 @@ mod tests {
             splits: [NO_VERTEX; 4],
             front: 1,
             back: 0,
+            beyond: Beyond::Neither,
         }
     }
 
@@ -422,10 +638,12 @@ mod tests {
         let a = MeshPiece {
             vertices: vec![(10, [0.0, 0.0, 0.0]), (30, [1.0, 0.0, 0.0])],
             quads: vec![quad(7, [10, 30, 40, 20])],
+            ..MeshPiece::default()
         };
         let b = MeshPiece {
             vertices: vec![(20, [0.0, 1.0, 0.0]), (40, [1.0, 1.2, 0.0])],
             quads: vec![quad(3, [20, 40, 30, 10])],
+            ..MeshPiece::default()
         };
         let f = Frame::voxel();
         let m1 = merge([a.clone(), b.clone()], &f).unwrap();
@@ -457,6 +675,7 @@ mod tests {
                 (keys[3], [0.0, 1.0, 0.0]),
             ],
             quads: vec![quad(0, keys)],
+            ..MeshPiece::default()
         };
         let m = merge([square([5, 1, 7, 9])], &Frame::voxel()).unwrap();
         // Key 1 (cells[1]) is smallest: cut 1–3. Indices: 5→1, 1→0, 7→2, 9→3.
@@ -475,6 +694,7 @@ mod tests {
                 (4, [1.0, 5.0, 0.0]),
             ],
             quads: vec![quad(0, [1, 2, 3, 4])],
+            ..MeshPiece::default()
         };
         let m = merge([p], &Frame::voxel()).unwrap();
         assert_eq!(m.faces, vec![[1, 2, 3], [1, 3, 0]]);
@@ -494,6 +714,7 @@ mod tests {
                 splits: [5, NO_VERTEX, NO_VERTEX, NO_VERTEX],
                 ..quad(0, [1, 2, 3, 4])
             }],
+            ..MeshPiece::default()
         };
         let m = merge([p], &Frame::voxel()).unwrap();
         assert_eq!(m.faces, vec![[4, 1, 2], [4, 2, 3], [4, 3, 0]]);
@@ -504,6 +725,7 @@ mod tests {
         let a = MeshPiece {
             vertices: vec![(1, [0.0; 3])],
             quads: vec![],
+            ..MeshPiece::default()
         };
         assert!(matches!(
             merge([a.clone(), a], &Frame::voxel()),
@@ -512,6 +734,7 @@ mod tests {
         let b = MeshPiece {
             vertices: vec![(1, [0.0; 3]), (2, [0.0; 3]), (3, [0.0; 3])],
             quads: vec![quad(9, [1, 2, 3, 4])],
+            ..MeshPiece::default()
         };
         assert!(matches!(
             merge([b], &Frame::voxel()),
@@ -524,6 +747,7 @@ mod tests {
         let p = MeshPiece {
             vertices: vec![(1, [1.0, 2.0, 3.0])],
             quads: vec![],
+            ..MeshPiece::default()
         };
         let f = Frame {
             origin: [1.0, 1.0, 1.0],

@@ -1,5 +1,5 @@
 //! Meshes out: the multi-material triangle mesh, the seam merge of per-brick pieces, the
-//! writers (PLY, OBJ, STL) and an independent checker.
+//! writers (PLY, VTK XML PolyData, OBJ, STL) and an independent checker.
 //!
 //! Where this sits in the pipeline (METHOD.md, Step 3, "Dual Contouring on the input grid"):
 //! [`crate::stage::contour`] turns each brick into a [`MeshPiece`] — vertices keyed by a
@@ -24,14 +24,19 @@ pub mod obj;
 pub mod ply;
 pub mod points;
 pub mod stl;
+pub mod vtp;
 
 use std::path::PathBuf;
 
 pub use check::{MaterialCheck, MeshCheck, SurfaceCheck, check, check_surface};
-pub use merge::{Merger, MeshOut, MeshPiece, NO_VERTEX, Pass, Quad, Totals, merge, merge_slabs};
+pub use merge::{
+    Beyond, Merger, MeshOut, MeshPiece, NO_VERTEX, OUTSIDE, Pass, Quad, Solids, Totals, merge,
+    merge_slabs, solids,
+};
 pub use obj::write_obj;
 pub use ply::{PlyFormat, PlyStream, PlyWriter, read_ply, write_ply, write_ply_to};
-pub use stl::{stl_paths, write_stl};
+pub use stl::{stl_paths, write_stl, write_stl_of};
+pub use vtp::VtpWriter;
 
 /// A multi-material triangle mesh. `faces[i]` separates `back[i]` (behind its normal) from
 /// `front[i]` (in front of it); vertices are shared between faces and unique by position.
@@ -102,11 +107,12 @@ impl Frame {
 /// Errors of merging and writing meshes.
 #[derive(Debug, thiserror::Error)]
 pub enum MeshError {
-    #[error("{path}: {source}")]
+    /// The message holds the cause (`error`), which is therefore not also given as the
+    /// error's source: a chain printer (`{:#}`) would say it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("mesh merge: vertex key {key} was emitted twice (by two bricks or twice by one)")]
     DuplicateKey { key: u64 },
@@ -140,9 +146,9 @@ pub enum MeshError {
 
 impl MeshError {
     pub(crate) fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> MeshError + '_ {
-        move |source| MeshError::Io {
+        move |error| MeshError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         }
     }
 }

@@ -17,12 +17,26 @@
 //!
 //! Every face is a triangle whose normal (counter-clockwise, right-hand rule) points from
 //! `material_back` into `material_front`.
+//!
+//! With colours ([`PlyStream::colored`], `--colors`) three more face properties follow
+//! `material_back`:
+//!
+//! ```text
+//! property uchar red
+//! property uchar green
+//! property uchar blue
+//! ```
+//!
+//! the colour of the face's material pair in the palette of the pictures
+//! ([`crate::picture::palette::pair_colour`], as `ctmesh render` draws it), which MeshLab
+//! and other viewers show as face colours. [`read_ply`] reads both forms.
 
 use std::io::Write;
 use std::path::Path;
 
 use super::{Mesh, MeshError, MeshOut};
 use crate::fsutil::AtomicFile;
+use crate::picture::palette::pair_colour;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum PlyFormat {
@@ -42,7 +56,7 @@ pub fn write_ply(path: &Path, mesh: &Mesh, format: PlyFormat) -> Result<(), Mesh
 pub fn write_ply_to(w: &mut dyn Write, mesh: &Mesh, format: PlyFormat) -> std::io::Result<()> {
     let mut s = PlyStream::new(w, format);
     send(mesh, &mut s).map_err(|e| match e {
-        MeshError::Io { source, .. } => source,
+        MeshError::Io { error, .. } => error,
         e => std::io::Error::other(e.to_string()),
     })?;
     s.flush()
@@ -64,6 +78,7 @@ fn send(mesh: &Mesh, out: &mut dyn MeshOut) -> Result<(), MeshError> {
 pub struct PlyStream<W: Write> {
     w: W,
     format: PlyFormat,
+    colors: bool,
     buf: Vec<u8>,
 }
 
@@ -72,8 +87,15 @@ impl<W: Write> PlyStream<W> {
         PlyStream {
             w,
             format,
+            colors: false,
             buf: Vec::with_capacity(1 << 16),
         }
+    }
+
+    /// With `red, green, blue` per face (the material pair's colour), or without.
+    pub fn colored(mut self, colors: bool) -> PlyStream<W> {
+        self.colors = colors;
+        self
     }
 
     fn io(&mut self) -> std::io::Result<()> {
@@ -104,7 +126,7 @@ impl<W: Write> PlyStream<W> {
 fn stream_error(e: std::io::Error) -> MeshError {
     MeshError::Io {
         path: Default::default(),
-        source: e,
+        error: e,
     }
 }
 
@@ -114,11 +136,12 @@ impl<W: Write> MeshOut for PlyStream<W> {
             PlyFormat::BinaryLittleEndian => "binary_little_endian",
             PlyFormat::Ascii => "ascii",
         };
+        let colors = if self.colors { COLOR_PROPERTIES } else { "" };
         write!(
             self.buf,
             "ply\nformat {fmt} 1.0\nelement vertex {vertices}\nproperty float x\nproperty float y\n\
              property float z\nelement face {faces}\nproperty list uchar uint vertex_indices\n\
-             property uchar material_front\nproperty uchar material_back\nend_header\n"
+             property uchar material_front\nproperty uchar material_back\n{colors}end_header\n"
         )
         .map_err(stream_error)
     }
@@ -139,6 +162,7 @@ impl<W: Write> MeshOut for PlyStream<W> {
     }
 
     fn face(&mut self, f: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        let rgb = self.colors.then(|| pair_colour(front, back));
         match self.format {
             PlyFormat::BinaryLittleEndian => {
                 self.buf.push(3);
@@ -147,9 +171,18 @@ impl<W: Write> MeshOut for PlyStream<W> {
                 }
                 self.buf.push(front);
                 self.buf.push(back);
+                if let Some(rgb) = rgb {
+                    self.buf.extend_from_slice(&rgb);
+                }
             }
-            PlyFormat::Ascii => writeln!(self.buf, "3 {} {} {} {front} {back}", f[0], f[1], f[2])
-                .map_err(stream_error)?,
+            PlyFormat::Ascii => {
+                write!(self.buf, "3 {} {} {} {front} {back}", f[0], f[1], f[2])
+                    .map_err(stream_error)?;
+                if let Some([r, g, b]) = rgb {
+                    write!(self.buf, " {r} {g} {b}").map_err(stream_error)?;
+                }
+                self.buf.push(b'\n');
+            }
         }
         self.io().map_err(stream_error)
     }
@@ -170,6 +203,12 @@ impl PlyWriter {
         })
     }
 
+    /// With `red, green, blue` per face, or without ([`PlyStream::colored`]).
+    pub fn colored(mut self, colors: bool) -> PlyWriter {
+        self.s = self.s.colored(colors);
+        self
+    }
+
     pub fn commit(self) -> Result<(), MeshError> {
         let io = MeshError::io(&self.path);
         let f = self.s.into_inner().map_err(MeshError::io(&self.path))?;
@@ -178,9 +217,9 @@ impl PlyWriter {
 
     fn named(&self, e: MeshError) -> MeshError {
         match e {
-            MeshError::Io { source, .. } => MeshError::Io {
+            MeshError::Io { error, .. } => MeshError::Io {
                 path: self.path.clone(),
-                source,
+                error,
             },
             e => e,
         }
@@ -198,6 +237,9 @@ impl MeshOut for PlyWriter {
         self.s.face(t, front, back).map_err(|e| self.named(e))
     }
 }
+
+/// The face properties `--colors` adds.
+const COLOR_PROPERTIES: &str = "property uchar red\nproperty uchar green\nproperty uchar blue\n";
 
 /// The text of a PLY header and the offset of the body after its `end_header` line.
 pub(crate) fn split_header(bytes: &[u8]) -> Result<(&str, usize), String> {
@@ -232,6 +274,7 @@ pub fn read_ply(path: &Path) -> Result<Mesh, MeshError> {
         element_count(header, "face").map_err(bad)?,
     );
     let expected = "element vertex V\nproperty float x\nproperty float y\nproperty float z\nelement face F\nproperty list uchar uint vertex_indices\nproperty uchar material_front\nproperty uchar material_back\n";
+    let colored = format!("{expected}{COLOR_PROPERTIES}");
     let props: String = header
         .lines()
         .filter(|l| l.starts_with("element") || l.starts_with("property"))
@@ -246,15 +289,17 @@ pub fn read_ply(path: &Path) -> Result<Mesh, MeshError> {
             format!("{l}\n")
         })
         .collect();
-    if props != expected {
+    let colors = props == colored;
+    if props != expected && !colors {
         return Err(bad(
             "the header's elements and properties are not ctmesh's multi-material PLY".into(),
         ));
     }
+    let rec = if colors { 18 } else { 15 };
     let mut mesh = Mesh::default();
     if header.contains("format binary_little_endian 1.0") {
         let body = &bytes[end..];
-        if body.len() != nv * 12 + nf * 15 {
+        if body.len() != nv * 12 + nf * rec {
             return Err(bad(format!(
                 "{} body bytes for {nv} vertices and {nf} triangles",
                 body.len()
@@ -265,7 +310,7 @@ pub fn read_ply(path: &Path) -> Result<Mesh, MeshError> {
         for v in body[..nv * 12].chunks_exact(12) {
             mesh.vertices.push([f(&v[0..4]), f(&v[4..8]), f(&v[8..12])]);
         }
-        for r in body[nv * 12..].chunks_exact(15) {
+        for r in body[nv * 12..].chunks_exact(rec) {
             if r[0] != 3 {
                 return Err(bad(format!(
                     "a face with {} vertices; ctmesh writes triangles",
@@ -301,7 +346,7 @@ pub fn read_ply(path: &Path) -> Result<Mesh, MeshError> {
                 .split_whitespace()
                 .filter_map(|t| t.parse().ok())
                 .collect();
-            if v.len() != 6 || v[0] != 3 {
+            if v.len() != 6 + 3 * colors as usize || v[0] != 3 {
                 return Err(bad(format!("face line '{l}'")));
             }
             mesh.faces.push([v[1], v[2], v[3]]);

@@ -1,12 +1,23 @@
 //! One binary STL per material (CONTRACT.md: "`.stl` (one closed STL per material:
-//! `NAME.stl` beside the given path, each oriented outward)").
+//! `NAME.stl` beside the given path, each oriented outward)"): each file is the closed
+//! surface of that material's region of the volume, so a slicer or CAD tool reads it as a
+//! solid whose volume is the material's volume, and the volumes of all materials add up to
+//! the volume's box.
 //!
 //! Naming: for `-o DIR/anything.stl` the files are `DIR/NAME.stl`, one for every named
-//! material (also one with no face: an empty, valid STL); the given file name itself only
-//! chooses the folder. [`stl_paths`] is the one place that decides this.
+//! material (also one with no face: an empty, valid STL), or for those chosen
+//! ([`write_stl_of`], `--stl-materials`); the given file name itself only chooses the
+//! folder. [`stl_paths`] is the one place that decides this.
 //!
-//! Material `j`'s file holds every face with `j` on one side, oriented out of `j`: faces with
-//! `material_back == j` keep their winding, faces with `material_front == j` are flipped.
+//! The mesh is the solids ([`super::Solids`]): the interface mesh with the outside of the
+//! volume labelled [`OUTSIDE`] on the caps, plus the box closure of the surrounding
+//! material. Material `j`'s file holds every face with `j` on one side, oriented out of `j`:
+//! faces with `material_back == j` keep their winding, faces with `material_front == j` are
+//! flipped. So a material inside the volume gets its interfaces; one that reaches the box,
+//! its interfaces and its caps there; the surrounding material (the one the contouring puts
+//! around the volume, material 0), its interfaces and the box closure — the box's faces where it
+//! touches them — which makes it a box with the other materials as cavities, not the
+//! inside-out surface of the others that its interfaces alone would be.
 //! The facet normal is the unit normal of the wound triangle (zero for a degenerate one).
 //! The 80-byte header names the material and never starts with `solid` (which some readers
 //! take for ASCII STL).
@@ -17,7 +28,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use super::{Mesh, MeshError, check_named, check_names};
+use super::{Mesh, MeshError, OUTSIDE, check_names};
 use crate::fsutil::AtomicFile;
 
 /// The files [`write_stl`] writes for `path`: `names[j]` → `folder(path)/names[j].stl`.
@@ -30,20 +41,49 @@ pub fn stl_paths(path: &Path, names: &[String]) -> Result<Vec<PathBuf>, MeshErro
     Ok(names.iter().map(|n| dir.join(format!("{n}.stl"))).collect())
 }
 
-/// Writes one STL per material; returns the paths written.
+/// Writes one STL per material of the solids `mesh`; returns the paths written.
 pub fn write_stl(path: &Path, mesh: &Mesh, names: &[String]) -> Result<Vec<PathBuf>, MeshError> {
+    let all: Vec<u8> = (0..names.len() as u8).collect();
+    write_stl_of(path, mesh, names, &all)
+}
+
+/// Writes the STL of each material in `materials` (indices into `names`, in that order);
+/// returns the paths written.
+pub fn write_stl_of(
+    path: &Path,
+    mesh: &Mesh,
+    names: &[String],
+    materials: &[u8],
+) -> Result<Vec<PathBuf>, MeshError> {
     let paths = stl_paths(path, names)?;
-    check_named(path, mesh, names)?;
-    let mut files = Vec::with_capacity(paths.len());
-    for (j, p) in paths.iter().enumerate() {
-        let mut f = AtomicFile::create(p).map_err(MeshError::io(p))?;
-        write_material(&mut f, mesh, j as u8, &names[j]).map_err(MeshError::io(p))?;
-        files.push(f);
+    if let Some(m) = mesh
+        .front
+        .iter()
+        .chain(&mesh.back)
+        .copied()
+        .filter(|&m| m != OUTSIDE)
+        .max()
+        && m as usize >= names.len()
+    {
+        return Err(MeshError::UnnamedMaterial {
+            path: path.to_path_buf(),
+            material: m,
+            given: names.len(),
+        });
     }
-    for (f, p) in files.into_iter().zip(&paths) {
+    let mut files = Vec::with_capacity(materials.len());
+    let mut written = Vec::with_capacity(materials.len());
+    for &j in materials {
+        let p = &paths[j as usize];
+        let mut f = AtomicFile::create(p).map_err(MeshError::io(p))?;
+        write_material(&mut f, mesh, j, &names[j as usize]).map_err(MeshError::io(p))?;
+        files.push(f);
+        written.push(p.clone());
+    }
+    for (f, p) in files.into_iter().zip(&written) {
         f.commit().map_err(MeshError::io(p))?;
     }
-    Ok(paths)
+    Ok(written)
 }
 
 fn write_material(w: &mut dyn Write, mesh: &Mesh, material: u8, name: &str) -> std::io::Result<()> {

@@ -67,17 +67,17 @@ pub enum PhantomError {
     Flag { flag: String, message: String },
     #[error("scene field '{field}': {message}")]
     Field { field: String, message: String },
-    #[error("{path}: {source}")]
+    /// The message holds the cause (`error`), which is therefore not also given as the
+    /// error's source: a chain printer (`{:#}`) would say it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
-    #[error("{path}: not a phantom truth file: {source}")]
+    #[error("{path}: not a phantom truth file: {error}")]
     Json {
         path: PathBuf,
-        #[source]
-        source: serde_json::Error,
+        error: serde_json::Error,
     },
     /// Ctrl-C or SIGTERM while rendering: nothing was written.
     #[error("interrupted; nothing was written")]
@@ -638,11 +638,11 @@ impl Truth {
     pub fn read(path: &Path) -> Result<Truth, PhantomError> {
         let text = std::fs::read_to_string(path).map_err(|e| PhantomError::Io {
             path: path.to_path_buf(),
-            source: e,
+            error: e,
         })?;
         let t: Truth = serde_json::from_str(&text).map_err(|e| PhantomError::Json {
             path: path.to_path_buf(),
-            source: e,
+            error: e,
         })?;
         t.scene.validate()?;
         Ok(t)

@@ -32,11 +32,12 @@ use std::path::PathBuf;
 pub enum PictureError {
     #[error("{flag}: {message}")]
     Flag { flag: String, message: String },
-    #[error("{path}: {source}")]
+    /// The message holds the cause (`error`), which is therefore not also given as the
+    /// error's source: a chain printer (`{:#}`) would say it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: PNG encoding failed: {message}")]
     Png { path: PathBuf, message: String },

@@ -232,15 +232,15 @@ pub fn encode_png(w: impl Write, img: &Image) -> Result<(), png::EncodingError> 
 
 /// Writes `img` to `path` as PNG; the file appears only when complete.
 pub fn write_png(path: &Path, img: &Image) -> Result<(), PictureError> {
-    let io = |source| PictureError::Io {
+    let io = |error| PictureError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let mut f = AtomicFile::create(path).map_err(io)?;
     encode_png(&mut f, img).map_err(|e| match e {
-        png::EncodingError::IoError(source) => PictureError::Io {
+        png::EncodingError::IoError(error) => PictureError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         },
         e => PictureError::Png {
             path: path.to_path_buf(),

@@ -30,8 +30,9 @@ const MAGIC: &[u8; 8] = b"CTMESHCK";
 /// Bumped whenever a unit's payload changes meaning; older units are then redone, and a
 /// job folder of another format is refused by its manifest. 2: the edges unit carries the
 /// local hysteresis components, the survey's units are slabs, the graph-cut unit its
-/// cut-block figures. 3: the survey's units carry blur profiles, not inverted.
-pub const FORMAT_VERSION: u32 = 5;
+/// cut-block figures. 3: the survey's units carry blur profiles, not inverted. 6: the
+/// contour units' pieces mark the faces on the volume's box and carry the box closure.
+pub const FORMAT_VERSION: u32 = 6;
 
 /// zstd level: fast, still 3–5× on edge-points and labels.
 const LEVEL: i32 = 1;
@@ -39,11 +40,12 @@ const LEVEL: i32 = 1;
 /// Why a unit could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("{path}: {source}")]
+    /// The message holds the cause (`error`), which is therefore not also given as the
+    /// error's source: a chain printer (`{:#}`) would say it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: {reason}")]
     Invalid { path: PathBuf, reason: String },
@@ -137,9 +139,9 @@ pub fn decode<T: DeserializeOwned>(
 
 /// Writes `bytes` to `path` atomically: a temporary name in the same folder, then rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io {
+    let io = |error| CheckpointError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut tmp = tempfile::Builder::new()
@@ -165,9 +167,9 @@ impl UnitStore {
     /// Creates the stage's folder if needed.
     pub fn open(root: &Path, stage: &str) -> Result<UnitStore, CheckpointError> {
         let dir = root.join(stage);
-        std::fs::create_dir_all(&dir).map_err(|source| CheckpointError::Io {
+        std::fs::create_dir_all(&dir).map_err(|error| CheckpointError::Io {
             path: dir.clone(),
-            source,
+            error,
         })?;
         Ok(UnitStore {
             dir,

@@ -49,20 +49,30 @@ pub enum ExtractError {
     Edges(#[from] edges::EdgeError),
     #[error(transparent)]
     Hysteresis(#[from] hysteresis::HysteresisError),
+    /// Holds its cause in the message, so it is not also the source.
     #[error("graph-cut: {0}")]
-    Maxflow(#[from] crate::maxflow::MaxflowError),
+    Maxflow(crate::maxflow::MaxflowError),
     #[error(transparent)]
     Contour(#[from] contour::ContourError),
     #[error(transparent)]
     Mesh(#[from] MeshError),
-    #[error("--labels: {0}")]
-    LabelVolume(std::io::Error),
+    #[error("--labels {}: {error}", path.display())]
+    LabelVolume {
+        path: std::path::PathBuf,
+        error: std::io::Error,
+    },
     #[error(transparent)]
     Halt(#[from] Halt),
     #[error(transparent)]
     Job(#[from] JobError),
     #[error("work folder: {0}")]
     Spill(String),
+}
+
+impl From<crate::maxflow::MaxflowError> for ExtractError {
+    fn from(e: crate::maxflow::MaxflowError) -> Self {
+        ExtractError::Maxflow(e)
+    }
 }
 
 /// Bytes per kept edge-point of the arrays that may go to scratch files: the point and its
@@ -1122,8 +1132,8 @@ enum Slot {
 }
 
 fn piece_bytes(p: &MeshPiece) -> u64 {
-    (p.vertices.len() * std::mem::size_of::<(u64, [f64; 3])>()
-        + p.quads.len() * std::mem::size_of::<Quad>()) as u64
+    ((p.vertices.len() + p.closure_vertices.len()) * std::mem::size_of::<(u64, [f64; 3])>()
+        + (p.quads.len() + p.closure_quads.len()) * std::mem::size_of::<Quad>()) as u64
 }
 
 impl<'a> PieceStore<'a> {
@@ -1221,7 +1231,10 @@ impl<'w> MeshSink<'w> {
     ) -> Result<(), ExtractError> {
         if let Some(w) = self.labels_out.as_deref_mut() {
             w.write_box(core, labels)
-                .map_err(ExtractError::LabelVolume)?;
+                .map_err(|error| ExtractError::LabelVolume {
+                    path: w.path().to_path_buf(),
+                    error,
+                })?;
         }
         self.stats += out.stats;
         self.pieces.push(brick, out.piece)

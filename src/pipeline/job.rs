@@ -25,8 +25,16 @@ pub enum JobError {
     WorkDir { path: PathBuf, message: String },
     #[error("--resume: {message}")]
     Refused { message: String },
+    /// Holds its cause in the message, so it is not also the source (see
+    /// [`CheckpointError`]).
     #[error("--work-dir: {0}")]
-    Checkpoint(#[from] CheckpointError),
+    Checkpoint(CheckpointError),
+}
+
+impl From<CheckpointError> for JobError {
+    fn from(e: CheckpointError) -> Self {
+        JobError::Checkpoint(e)
+    }
 }
 
 /// What identifies an input: its header values and a hash of all its voxel bytes.

@@ -42,8 +42,15 @@ pub enum Halt {
     /// Ctrl-C (SIGINT) or SIGTERM: every finished unit is saved.
     #[error("interrupted")]
     Interrupted,
+    /// Holds its cause in the message, so it is not also the source.
     #[error("checkpoint: {0}")]
-    Checkpoint(#[from] CheckpointError),
+    Checkpoint(CheckpointError),
+}
+
+impl From<CheckpointError> for Halt {
+    fn from(e: CheckpointError) -> Self {
+        Halt::Checkpoint(e)
+    }
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);

@@ -62,7 +62,23 @@
 //! edge midpoint with the axis as normal, counted as `cap_crossings`), which closes every
 //! material's boundary half a voxel outside the outer voxel centres. With [`Outside::Open`]
 //! surfaces end where they meet the volume boundary (`open_edges` counts the crossed edges
-//! left without a polygon).
+//! left without a polygon). The caps are marked ([`Beyond`]) with the side in the virtual
+//! layer.
+//!
+//! **Box closure (beyond the paper).** With [`Outside::Label`]`(j)` material `j`'s faces
+//! alone do not bound its region of the volume: where `j` touches the volume's box there is
+//! no face (the virtual layer is `j` too), and the caps of the other materials are their
+//! boundary with the outside, not with `j`. So each brick also emits, apart from the mesh
+//! ([`MeshPiece::closure_quads`]), a polygon for every grid edge from the virtual layer to
+//! a real point labelled `j`, through the same four cells as an interface polygon would
+//! take, reusing their patch vertices where the polygon meets the interfaces and caps
+//! (see `Ctx::closure_quad` for the rule) and, in a box cell with no patch, the cell's
+//! centre, which lies on the box half a voxel outside the outer voxel centres
+//! ([`CLOSURE_SLOT`], [`MeshPiece::closure_vertices`]). These polygons and the caps together
+//! cover the box once; with the interfaces, `j`'s faces and the closure bound `j`'s region
+//! as a closed, consistently oriented surface, as every other material's faces do (tested on
+//! every configuration the mesh itself is tested on). Only the per-material solids (STL)
+//! use it.
 //!
 //! **Ownership and keys (the seam rule, STYLE.md 5).** A cell is named by its min corner. A
 //! brick owns the cells whose min corner lies in its core, and the grid edges whose lower
@@ -90,7 +106,7 @@ use std::sync::LazyLock;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 
 use crate::grid::Extent;
-use crate::mesh::{MeshPiece, NO_VERTEX, Quad};
+use crate::mesh::{Beyond, MeshPiece, NO_VERTEX, Quad};
 
 /// The implicit functions `f_j` of METHOD.md Step 3, positive inside material `j`.
 pub trait ImplicitField {
@@ -118,8 +134,12 @@ pub const CROSSING_MARGIN: f64 = 1e-3;
 /// Patch vertices of one cell closer than this (on every axis) are moved apart.
 pub const SEPARATION: f64 = 1e-3;
 
-/// Key slots per cell: patches `0..MAX_PATCHES`, face vertices `4..10`.
+/// Key slots per cell: patches `0..MAX_PATCHES`, face vertices `4..10`, the box closure's
+/// vertex [`CLOSURE_SLOT`].
 pub const KEY_SLOTS: u64 = 16;
+
+/// The key slot of a box cell's closure vertex (a cell with no patch).
+pub const CLOSURE_SLOT: u64 = 10;
 
 /// At most this many patches in one cell (each has at least three of the twelve edges).
 pub const MAX_PATCHES: u8 = 4;
@@ -596,16 +616,28 @@ pub fn contour_brick(
                         }
                     });
                     ctx.stats.quads += 1;
+                    let beyond = if !inside(&space.volume, p) {
+                        Beyond::Back
+                    } else if !inside(&space.volume, q) {
+                        Beyond::Front
+                    } else {
+                        Beyond::Neither
+                    };
                     piece.quads.push(Quad {
                         edge: edge_id(dims, p, a),
                         cells,
                         splits,
                         front: lq,
                         back: lp,
+                        beyond,
                     });
                 }
             }
         }
+    }
+
+    if let Some(j) = outside {
+        ctx.closure(dims, j, &own_cells, &mut piece);
     }
 
     Ok(ContourOutput {
@@ -658,6 +690,122 @@ impl Ctx<'_> {
             NO_CELL => &CellTopo::EMPTY,
             i => &self.cells[i as usize].topo,
         }
+    }
+
+    /// The box closure of the surrounding material `j` (see the module doc): the vertices
+    /// of the owned box cells without a patch, and a polygon for every owned grid edge
+    /// between a virtual point and a real point labelled `j`.
+    fn closure(&self, dims: [u64; 3], j: u8, own_cells: &Extent, piece: &mut MeshPiece) {
+        let d: [i64; 3] = dims.map(|v| v as i64);
+        // Vertices, ascending key: the box cells row by row (a row inside the box in y and
+        // z has box cells only at its two ends).
+        for z in own_cells.min[2]..own_cells.max[2] {
+            for y in own_cells.min[1]..own_cells.max[1] {
+                let row_on_box = z == -1 || z == d[2] - 1 || y == -1 || y == d[1] - 1;
+                let (x0, x1) = (own_cells.min[0], own_cells.max[0]);
+                let mut visit = |x: i64| {
+                    let c = [x, y, z];
+                    if self.topo_of(c).count == 0 {
+                        let centre = c.map(|v| v as f64 + 0.5);
+                        piece
+                            .closure_vertices
+                            .push((cell_key(dims, c, CLOSURE_SLOT), centre));
+                    }
+                };
+                if row_on_box {
+                    (x0..x1).for_each(&mut visit);
+                } else {
+                    for x in [-1, d[0] - 1] {
+                        if (x0..x1).contains(&x) {
+                            visit(x);
+                        }
+                    }
+                }
+            }
+        }
+        // Polygons: per axis, the owned edges from the virtual layer below the volume to
+        // its first layer, and from its last layer to the virtual layer above it.
+        let real = Extent::new(
+            std::array::from_fn(|a| self.owned.min[a].max(0)),
+            std::array::from_fn(|a| self.owned.max[a].min(d[a])),
+        );
+        for a in 0..3 {
+            let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+            for lower in [-1, d[a] - 1] {
+                if !(self.owned.min[a]..self.owned.max[a]).contains(&lower) {
+                    continue;
+                }
+                for u in real.min[b]..real.max[b] {
+                    for v in real.min[c]..real.max[c] {
+                        let mut p = [0i64; 3];
+                        (p[a], p[b], p[c]) = (lower, u, v);
+                        if let Some(q) = self.closure_quad(dims, j, p, a) {
+                            piece.closure_quads.push(q);
+                        }
+                    }
+                }
+            }
+        }
+        piece.closure_quads.sort_unstable_by_key(|q| q.edge);
+    }
+
+    /// The closure polygon of the box edge `(p, p + e_a)` (one end virtual, the other real),
+    /// if its real end is labelled `j`. Around the edge lie the same four cells as around
+    /// an interface edge, in the same counter-clockwise order; the polygon passes through
+    /// each cell from the face it shares with the previous cell to the one it shares with
+    /// the next. On each such face lies a second edge from the real end `r` to its
+    /// neighbour `s`: where `s` has another label, that edge is crossed and the polygon
+    /// takes the cell's patch holding it (the vertex the interface face of that edge and the
+    /// cap of `s` use); otherwise the cell has at most one patch, and the polygon takes it,
+    /// or, in a cell with none, the cell's closure vertex. A cell whose two faces give two
+    /// patches contributes both, in order (the second as a split).
+    fn closure_quad(&self, dims: [u64; 3], j: u8, p: [i64; 3], a: usize) -> Option<Quad> {
+        let mut q = p;
+        q[a] += 1;
+        let low = !inside(&self.space.volume, p);
+        let r = if low { q } else { p };
+        if self.label(r) != j {
+            return None;
+        }
+        let (b, cc) = ((a + 1) % 3, (a + 2) % 3);
+        let around = [p, sub(p, b), sub(sub(p, b), cc), sub(p, cc)];
+        // The neighbour of r on the face between cells i and i + 1.
+        let dirs = [(cc, 1i64), (b, -1), (cc, -1), (b, 1)];
+        let vertex = |cell: [i64; 3], (m, step): (usize, i64)| -> u64 {
+            let mut s = r;
+            s[m] += step;
+            let topo = self.topo_of(cell);
+            if self.label(s) != j {
+                let lower = if step > 0 { r } else { s };
+                let off = [0, 1, 2].map(|k| (lower[k] - cell[k]) as u8);
+                let patch = topo.patch[local_edge(m, off)];
+                debug_assert!(patch < MAX_PATCHES, "crossed box edge without a patch");
+                cell_key(dims, cell, patch as u64)
+            } else if topo.count > 0 {
+                debug_assert_eq!(topo.count, 1, "a box cell with an uncrossed edge");
+                cell_key(dims, cell, 0)
+            } else {
+                cell_key(dims, cell, CLOSURE_SLOT)
+            }
+        };
+        let mut cells = [0u64; 4];
+        let mut splits = [NO_VERTEX; 4];
+        for i in 0..4 {
+            let enter = vertex(around[i], dirs[(i + 3) % 4]);
+            let leave = vertex(around[i], dirs[i]);
+            cells[i] = enter;
+            if leave != enter {
+                splits[i] = leave;
+            }
+        }
+        Some(Quad {
+            edge: edge_id(dims, p, a),
+            cells,
+            splits,
+            front: j,
+            back: j,
+            beyond: if low { Beyond::Back } else { Beyond::Front },
+        })
     }
 
     /// The crossing of edge `(p, p + e_a)`, computed once per brick.

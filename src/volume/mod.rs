@@ -134,11 +134,12 @@ pub struct OpenOptions {
 /// Errors of the volume readers. Each names the file and the field at fault.
 #[derive(Debug, thiserror::Error)]
 pub enum VolumeError {
-    #[error("{path}: {source}")]
+    /// The message holds the cause (`error`), which is therefore not also given as the
+    /// error's source: a chain printer (`{:#}`) would say it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: field '{field}': {message}")]
     Field {
@@ -163,10 +164,10 @@ pub enum VolumeError {
 }
 
 impl VolumeError {
-    pub fn io(path: &Path, source: std::io::Error) -> Self {
+    pub fn io(path: &Path, error: std::io::Error) -> Self {
         VolumeError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         }
     }
 

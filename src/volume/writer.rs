@@ -170,6 +170,11 @@ impl NrrdBrickWriter {
         })
     }
 
+    /// The file this writes.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     /// Writes `labels` (x fastest over `ext`, which must lie in the volume).
     pub fn write_box(&mut self, ext: &Extent, labels: &[u8]) -> io::Result<()> {
         assert_eq!(labels.len() as u64, ext.len());

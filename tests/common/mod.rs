@@ -95,3 +95,27 @@ pub fn median(v: &mut [f64]) -> f64 {
 pub fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
+
+/// Whether an error line says each thing once: split into clauses at ": ", no clause may
+/// appear twice (a cause printed by its wrapper and again as the wrapper's source reads
+/// `file: cause: cause`). Returns the repeated clause.
+pub fn repeated_clause(line: &str) -> Option<String> {
+    let clauses: Vec<&str> = line
+        .split(": ")
+        .map(str::trim)
+        .filter(|c| !c.is_empty())
+        .collect();
+    for (i, c) in clauses.iter().enumerate() {
+        if clauses[..i].contains(c) {
+            return Some(c.to_string());
+        }
+    }
+    None
+}
+
+/// Panics if `line` repeats a clause (see [`repeated_clause`]).
+pub fn assert_said_once(line: &str) {
+    if let Some(c) = repeated_clause(line) {
+        panic!("the error line says '{c}' twice: {line}");
+    }
+}
