@@ -15,7 +15,7 @@
 //! | Step 2: max-flow and α-expansion, independent of CT | [`maxflow`] |
 //! | Step 3: implicit functions, labels away from interfaces, contouring | [`stage::implicit`], [`stage::regions`], [`stage::contour`] |
 //! | the ISO50 baseline (`--method iso`) | [`stage::iso`] |
-//! | meshes: seam merge, PLY/OBJ/STL, the independent checker | [`mesh`] |
+//! | meshes: seam merge, the per-material solids (box closure), PLY/VTP/OBJ/STL, the independent checker | [`mesh`] |
 //! | materials from flags or a TOML file | [`materials`] |
 //! | histogram and suggested materials (`ctmesh info`) | [`stats`] |
 //! | analytic test volumes with truth (`ctmesh phantom`) | [`phantom`] |

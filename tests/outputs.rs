@@ -256,18 +256,31 @@ fn the_vtp_of_an_empty_mesh_is_valid() {
 }
 
 #[test]
-fn vtp_bytes_do_not_depend_on_brick_size_or_threads() {
+fn vtp_and_stl_bytes_do_not_depend_on_brick_size_or_threads() {
     let case = phantom("three", Some([34, 30, 28]), None, None);
-    let reference = case.path("ref.vtp");
-    extract_ok(&case, &reference, &["--brick", "64", "--threads", "1"]);
-    let reference = std::fs::read(reference).unwrap();
+    let run = |brick: &str, threads: &str| -> Vec<Vec<u8>> {
+        let tag = format!("b{brick}-t{threads}").replace(',', "x");
+        let dir = case.path(&tag);
+        std::fs::create_dir(&dir).unwrap();
+        let args = ["--brick", brick, "--threads", threads];
+        extract_ok(&case, &dir.join("m.vtp"), &args);
+        extract_ok(&case, &dir.join("m.stl"), &args);
+        ["m.vtp", "air.stl", "aluminium.stl", "steel.stl"]
+            .map(|f| std::fs::read(dir.join(f)).unwrap())
+            .to_vec()
+    };
+    let reference = run("64", "1");
     for (brick, threads) in [("64", "2"), ("9,11,13", "1"), ("9,11,13", "2")] {
-        let out = case.path(&format!("b{brick}-t{threads}.vtp").replace(',', "x"));
-        extract_ok(&case, &out, &["--brick", brick, "--threads", threads]);
-        assert!(
-            std::fs::read(&out).unwrap() == reference,
-            "brick {brick}, threads {threads}: the .vtp differs"
-        );
+        let got = run(brick, threads);
+        for (k, name) in ["m.vtp", "air.stl", "aluminium.stl", "steel.stl"]
+            .iter()
+            .enumerate()
+        {
+            assert!(
+                got[k] == reference[k],
+                "brick {brick}, threads {threads}: {name} differs"
+            );
+        }
     }
 }
 

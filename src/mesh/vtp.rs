@@ -54,8 +54,9 @@ use crate::picture::palette::pair_index;
 /// Uncompressed bytes per compressed block (VTK's default).
 pub const BLOCK: usize = 32 * 1024;
 
-/// zlib level: VTK's writer uses 5 by default; 1 is three to four times as fast here for a
-/// file about 10 % larger.
+/// zlib level. VTK's writer uses 5 by default; on the arrays of a 384×384×96 `part` mesh
+/// level 1 compresses 2.3 times as fast for 2.4 % more bytes (both a quarter of the raw
+/// arrays), and the writer keeps up with the merge.
 const LEVEL: u32 = 1;
 
 /// One array of the appended block, compressed as it grows.
