@@ -484,6 +484,12 @@ impl ExtractConfig {
         })
     }
 
+    /// Whether the output is the per-material solids (STL), which need the box closure
+    /// of the contouring; no other output reads it.
+    pub fn writes_solids(&self) -> bool {
+        matches!(self.output, Some((_, MeshFormat::Stl)))
+    }
+
     /// Every setting that shapes the result, as flag → value, for a job's manifest: a
     /// resume with any of them changed is refused. Outputs, threads, progress and the
     /// memory limit are not among them (none changes a byte of the result).

@@ -143,6 +143,13 @@ fn mesh_of(
     (merge(p, &Frame::voxel()).unwrap(), s)
 }
 
+/// The default parameters with the box closure, for the solids.
+const CLOSED: ContourParams = ContourParams {
+    svd_threshold: 0.1,
+    outside: Outside::Label(0),
+    closure: true,
+};
+
 fn assert_valid(mesh: &Mesh, what: &str) {
     let c = check(mesh);
     let p = c.problems();
@@ -584,6 +591,7 @@ fn check_labels(
     });
     let params = ContourParams {
         outside,
+        closure: true,
         ..ContourParams::default()
     };
     // Open mode closes only what does not touch the volume boundary: pad with one label.
@@ -806,6 +814,7 @@ fn check_packed(block: [u64; 3], blocks: &[Vec<u8>], materials: u8, pad: u8, wha
     let field = field_for(dims, &labels, materials, Some(&mut rng));
     let params = ContourParams {
         outside: Outside::Label(pad),
+        closure: true,
         ..ContourParams::default()
     };
     let (mesh, _) = mesh_of(dims, &labels, &field, &params);
@@ -959,6 +968,7 @@ fn merged_mesh_is_byte_identical_for_every_brick_shape_and_piece_order() {
     for outside in [Outside::Label(0), Outside::Open] {
         let params = ContourParams {
             outside,
+            closure: true,
             ..ContourParams::default()
         };
         let (whole, whole_stats) = pieces(dims, &labels, &field, &params, dims);
@@ -1011,7 +1021,7 @@ fn merged_mesh_is_byte_identical_for_every_brick_shape_and_piece_order() {
 #[test]
 fn every_key_has_one_owner_and_positions_are_unique() {
     let (dims, labels, field, _) = seam_volume();
-    let (p, _) = pieces(dims, &labels, &field, &ContourParams::default(), [5, 7, 9]);
+    let (p, _) = pieces(dims, &labels, &field, &CLOSED, [5, 7, 9]);
     let mut owner: HashMap<u64, usize> = HashMap::new();
     for (i, piece) in p.iter().enumerate() {
         assert!(piece.vertices.windows(2).all(|w| w[0].0 < w[1].0));
@@ -1040,6 +1050,59 @@ fn every_key_has_one_owner_and_positions_are_unique() {
     }
     let mesh = merge(p, &Frame::voxel()).unwrap();
     assert_eq!(check(&mesh).duplicate_positions, 0);
+}
+
+#[test]
+fn without_the_closure_a_brick_emits_the_same_mesh_and_no_closure() {
+    // The closure is computed only for the solids: every other output's pieces hold none,
+    // and their mesh and counts are those of a run with it, for every brick shape.
+    let (dims, labels, field, _) = seam_volume();
+    let open = ContourParams::default();
+    assert!(!open.closure, "the default is the interface mesh alone");
+    assert_eq!(
+        ContourParams {
+            closure: true,
+            ..open
+        },
+        CLOSED
+    );
+    for core in [dims, [5, 7, 9], [1, 2, 3]] {
+        let (with, with_stats) = pieces(dims, &labels, &field, &CLOSED, core);
+        let (without, without_stats) = pieces(dims, &labels, &field, &open, core);
+        assert_eq!(with_stats, without_stats, "core {core:?}");
+        assert!(
+            with.iter().map(|p| p.closure_quads.len()).sum::<usize>() > 0
+                && with.iter().map(|p| p.closure_vertices.len()).sum::<usize>() > 0,
+            "core {core:?}: the closure is not exercised"
+        );
+        assert_eq!(with.len(), without.len());
+        for (i, (w, o)) in with.iter().zip(&without).enumerate() {
+            assert!(
+                o.closure_quads.is_empty() && o.closure_vertices.is_empty(),
+                "core {core:?}, brick {i}: closure without being asked"
+            );
+            assert!(
+                w.quads == o.quads && w.vertices == o.vertices,
+                "core {core:?}, brick {i}: the mesh depends on the closure"
+            );
+        }
+        let frame = Frame::voxel();
+        let (a, b) = (
+            merge(with, &frame).unwrap(),
+            merge(without, &frame).unwrap(),
+        );
+        assert!(ply_bytes(&a) == ply_bytes(&b), "core {core:?}: PLY differs");
+    }
+    // With the outside open there is no closure to emit, asked or not.
+    let open_closed = ContourParams {
+        outside: Outside::Open,
+        ..CLOSED
+    };
+    let (p, _) = pieces(dims, &labels, &field, &open_closed, [5, 7, 9]);
+    assert!(
+        p.iter()
+            .all(|p| p.closure_quads.is_empty() && p.closure_vertices.is_empty())
+    );
 }
 
 /// Wraps a field and records every grid point and position it is asked about.
@@ -1371,7 +1434,7 @@ fn stl_per_material_is_closed_oriented_outward_and_named_after_the_material() {
     let (c, r) = ([9.4, 9.7, 10.1], 6.3);
     let field = sphere_field(c, r);
     let labels = argmax_labels(dims, &field, 2);
-    let (p, _) = pieces(dims, &labels, &field, &ContourParams::default(), [8, 8, 8]);
+    let (p, _) = pieces(dims, &labels, &field, &CLOSED, [8, 8, 8]);
     let mesh = solids(p, &frame).unwrap();
     let names = vec!["air".to_string(), "ball".to_string()];
     let paths = write_stl(&dir.path().join("whatever.stl"), &mesh, &names).unwrap();

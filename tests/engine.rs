@@ -349,6 +349,81 @@ fn a_corrupt_or_truncated_checkpoint_is_detected_and_redone() {
     assert_eq!(reused(&log, "edges"), edges.len() as u64);
 }
 
+/// The triangles of a binary STL welded by exact position.
+fn stl_faces(path: &Path) -> Vec<[u32; 3]> {
+    let b = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let n = u32::from_le_bytes(b[80..84].try_into().unwrap()) as usize;
+    assert_eq!(b.len(), 84 + 50 * n, "{}", path.display());
+    let mut ids = std::collections::HashMap::new();
+    (0..n)
+        .map(|i| {
+            std::array::from_fn(|k| {
+                let o = 84 + 50 * i + 12 + 12 * k;
+                let next = ids.len() as u32;
+                *ids.entry(b[o..o + 12].to_vec()).or_insert(next)
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn a_job_resumed_with_an_stl_output_redoes_the_contouring_with_the_box_closure() {
+    // Only the STL solids need the box closure, so a job that wrote a PLY saved contour
+    // units without it. Resumed with an STL output it must not take them: it redoes the
+    // contouring (into units of its own) and takes every phase before it.
+    let case = phantom("three", Some([32, 32, 30]), None, None);
+    let work = case.path("job");
+    let run = |out: &str, job: bool, resume: bool| -> String {
+        let out = case.path(out);
+        std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+        let mut a: Vec<String> = vec!["extract".into(), case.volume.display().to_string()];
+        a.extend(case.flags.iter().cloned());
+        a.extend(["-o".into(), out.display().to_string()]);
+        a.extend(["--brick", "16", "--threads", "2", "--progress", "json"].map(String::from));
+        if job {
+            a.extend(["--work-dir".into(), work.display().to_string()]);
+        }
+        if resume {
+            a.push("--resume".into());
+        }
+        let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+        let (code, _, err) = ctmesh(&refs);
+        assert_eq!(code, 0, "{err}");
+        err
+    };
+    let solids = ["air.stl", "aluminium.stl", "steel.stl"];
+    let read = |dir: &str| solids.map(|f| std::fs::read(case.path(dir).join(f)).unwrap());
+    run("ref/m.stl", false, false);
+    let reference = read("ref");
+
+    run("a/m.ply", true, false);
+    let contour = units(&work, "contour").len() as u64;
+    assert_eq!(contour, 8);
+    assert!(units(&work, "contour-closure").is_empty());
+
+    let log = run("b/m.stl", true, true);
+    assert_eq!(reused(&log, "contour"), 0, "{log}");
+    assert_eq!(reused(&log, "regions"), 8, "{log}");
+    assert_eq!(reused(&log, "graphcut"), 1, "{log}");
+    assert_eq!(units(&work, "contour-closure").len() as u64, contour);
+    assert!(read("b") == reference, "resumed solids differ");
+    for f in solids {
+        let s = ctmesh::mesh::check_surface(&stl_faces(&case.path("b").join(f)));
+        assert!(s.is_closed_manifold(), "{f}: {s:?}");
+    }
+
+    // Either output resumed again takes its own units, and writes the same bytes.
+    let log = run("c/m.stl", true, true);
+    assert_eq!(reused(&log, "contour"), contour, "{log}");
+    assert!(read("c") == reference);
+    let log = run("d/m.ply", true, true);
+    assert_eq!(reused(&log, "contour"), contour, "{log}");
+    assert!(
+        std::fs::read(case.path("d/m.ply")).unwrap()
+            == std::fs::read(case.path("a/m.ply")).unwrap()
+    );
+}
+
 #[test]
 fn ctrl_c_stops_cleanly_and_leaves_a_resumable_job() {
     let case = case();

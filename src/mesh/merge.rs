@@ -35,7 +35,9 @@
 //! welded and triangulated by the same rules, in the same global orders, and handed to
 //! [`MeshOut::closure_vertex`] / [`MeshOut::closure_face`], which the interface writers
 //! (PLY, VTP, OBJ) ignore: only the per-material solids ([`Solids`], the STL files) use them.
-//! Closure vertices are numbered after all interface vertices.
+//! Closure vertices are numbered after all interface vertices. The contouring emits them only
+//! when asked ([`crate::stage::contour::ContourParams::closure`]), so pieces without them
+//! merge into the same interface mesh, and the solids need pieces contoured with them.
 
 use super::{Frame, Mesh, MeshError};
 
@@ -86,7 +88,8 @@ pub struct MeshPiece {
     /// Ascending `edge`.
     pub quads: Vec<Quad>,
     /// Vertices used by the box closure alone, `(key, position)`, ascending key (keys
-    /// distinct from every key of `vertices`).
+    /// distinct from every key of `vertices`). Empty unless the contouring was asked for
+    /// the closure.
     pub closure_vertices: Vec<(u64, [f64; 3])>,
     /// The box closure's polygons, ascending `edge`; their `cells` and `splits` may name keys
     /// of `vertices` and of `closure_vertices` (of this piece or another).
@@ -591,7 +594,9 @@ pub fn merge(
     m.finish(frame)
 }
 
-/// Welds `pieces` into the per-material solids: [`Solids`], box closure included.
+/// Welds `pieces` into the per-material solids: [`Solids`], box closure included (the
+/// pieces must be contoured with [`crate::stage::contour::ContourParams::closure`], or the
+/// surrounding material stays open at the box).
 pub fn solids(
     pieces: impl IntoIterator<Item = MeshPiece>,
     frame: &Frame,

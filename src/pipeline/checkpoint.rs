@@ -31,7 +31,8 @@ const MAGIC: &[u8; 8] = b"CTMESHCK";
 /// job folder of another format is refused by its manifest. 2: the edges unit carries the
 /// local hysteresis components, the survey's units are slabs, the graph-cut unit its
 /// cut-block figures. 3: the survey's units carry blur profiles, not inverted. 6: the
-/// contour units' pieces mark the faces on the volume's box and carry the box closure.
+/// contour units' pieces mark the faces on the volume's box, and those of a job that writes
+/// the solids (stage `contour-closure`) carry the box closure.
 pub const FORMAT_VERSION: u32 = 6;
 
 /// zstd level: fast, still 3–5× on edge-points and labels.

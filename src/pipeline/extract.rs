@@ -88,6 +88,34 @@ fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, Extra
     })
 }
 
+/// The contouring's parameters for `cfg`: the box closure only when the output is the
+/// per-material solids (STL), the one output that reads it (on a large volume it is
+/// millions of polygons the other writers would merge and drop).
+fn contour_params(cfg: &ExtractConfig) -> ContourParams {
+    ContourParams {
+        closure: cfg.writes_solids(),
+        ..ContourParams::default()
+    }
+}
+
+/// The checkpoint units of the contour phase: with the box closure they are another stage
+/// (`contour-closure`), so a job resumed with an STL output after one without never takes
+/// pieces that lack the closure (it redoes the contouring; the phases before it are
+/// reused), and one resumed without it does not carry the closure along.
+fn contour_units(
+    work: Option<&WorkDir>,
+    params: &ContourParams,
+) -> Result<Option<UnitStore>, ExtractError> {
+    units(
+        work,
+        if params.closure {
+            "contour-closure"
+        } else {
+            "contour"
+        },
+    )
+}
+
 /// The graph-cut's result, saved as one unit.
 #[derive(serde::Serialize, serde::Deserialize)]
 struct GraphcutUnit {
@@ -1068,14 +1096,14 @@ pub fn mesh_edges_in(
     // phase 3's labels and the edge-points' labels and brick lists.
     let held = regions.iter().map(RegionBrick::heap_bytes).sum::<u64>() + res.heap_bytes();
     let budget = piece_budget(cfg).saturating_sub(held);
-    let cparams = ContourParams::default();
+    let cparams = contour_params(cfg);
     let mut sink = MeshSink::new(labels_out, &grid, budget, work);
     driver.run_ordered_saved(
         "contour",
         "bricks",
         grid.bricks(),
         |b: &Brick| b.index,
-        units(work, "contour")?.as_ref(),
+        contour_units(work, &cparams)?.as_ref(),
         Ok::<_, ExtractError>,
         |b: Brick, scratch: &mut ContourScratch| {
             let core = b.core;
@@ -1283,14 +1311,14 @@ pub fn mesh_iso_in(
     let info = volume.info().clone();
     let dims = info.dims;
     let grid = BrickGrid::new(dims, cfg.run.brick, [contour::LABEL_HALO + iso::HALO; 3]);
-    let cparams = ContourParams::default();
+    let cparams = contour_params(cfg);
     let mut sink = MeshSink::new(labels_out, &grid, piece_budget(cfg), work);
     driver.map_bricks_saved(
         "contour",
         SampleForm::F32,
         volume,
         &grid,
-        units(work, "contour")?.as_ref(),
+        contour_units(work, &cparams)?.as_ref(),
         |b: &BrickData, scratch: &mut ContourScratch| {
             let field = IsoField::new(&b.values, &b.brick.sample, &cfg.materials);
             let lext = contour::label_extent(&b.brick.core).intersect(&grid.volume);

@@ -78,7 +78,9 @@
 //! cover the box once; with the interfaces, `j`'s faces and the closure bound `j`'s region
 //! as a closed, consistently oriented surface, as every other material's faces do (tested on
 //! every configuration the mesh itself is tested on). Only the per-material solids (STL)
-//! use it.
+//! use it, and on a large volume it is millions of polygons (one per grid point of `j` on
+//! each face of the box), so it is emitted only when asked for ([`ContourParams::closure`]); the
+//! interface mesh does not depend on it.
 //!
 //! **Ownership and keys (the seam rule, STYLE.md 5).** A cell is named by its min corner. A
 //! brick owns the cells whose min corner lies in its core, and the grid edges whose lower
@@ -158,15 +160,20 @@ pub struct ContourParams {
     /// QEF truncation: singular values below this fraction of the largest are dropped.
     pub svd_threshold: f64,
     pub outside: Outside,
+    /// With [`Outside::Label`], also emit the box closure ([`MeshPiece::closure_quads`] and
+    /// [`MeshPiece::closure_vertices`]; empty without it). Only the per-material solids
+    /// read it; ignored with [`Outside::Open`].
+    pub closure: bool,
 }
 
 impl Default for ContourParams {
     /// Ju et al.'s truncation 0.1; the volume embedded in material 0 (by convention the first
-    /// material named, the surrounding air).
+    /// material named, the surrounding air); no box closure (the interface mesh alone).
     fn default() -> Self {
         ContourParams {
             svd_threshold: 0.1,
             outside: Outside::Label(0),
+            closure: false,
         }
     }
 }
@@ -636,7 +643,7 @@ pub fn contour_brick(
         }
     }
 
-    if let Some(j) = outside {
+    if let (Some(j), true) = (outside, params.closure) {
         ctx.closure(dims, j, &own_cells, &mut piece);
     }
 
