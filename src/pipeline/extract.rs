@@ -49,20 +49,30 @@ pub enum ExtractError {
     Edges(#[from] edges::EdgeError),
     #[error(transparent)]
     Hysteresis(#[from] hysteresis::HysteresisError),
+    /// Holds its cause in the message, so it is not also the source.
     #[error("graph-cut: {0}")]
-    Maxflow(#[from] crate::maxflow::MaxflowError),
+    Maxflow(crate::maxflow::MaxflowError),
     #[error(transparent)]
     Contour(#[from] contour::ContourError),
     #[error(transparent)]
     Mesh(#[from] MeshError),
-    #[error("--labels: {0}")]
-    LabelVolume(std::io::Error),
+    #[error("--labels {}: {error}", path.display())]
+    LabelVolume {
+        path: std::path::PathBuf,
+        error: std::io::Error,
+    },
     #[error(transparent)]
     Halt(#[from] Halt),
     #[error(transparent)]
     Job(#[from] JobError),
     #[error("work folder: {0}")]
     Spill(String),
+}
+
+impl From<crate::maxflow::MaxflowError> for ExtractError {
+    fn from(e: crate::maxflow::MaxflowError) -> Self {
+        ExtractError::Maxflow(e)
+    }
 }
 
 /// Bytes per kept edge-point of the arrays that may go to scratch files: the point and its
@@ -76,6 +86,34 @@ fn units(work: Option<&WorkDir>, stage: &str) -> Result<Option<UnitStore>, Extra
         Some(w) => w.checkpoints(stage)?,
         None => None,
     })
+}
+
+/// The contouring's parameters for `cfg`: the box closure only when the output is the
+/// per-material solids (STL), the one output that reads it (on a large volume it is
+/// millions of polygons the other writers would merge and drop).
+fn contour_params(cfg: &ExtractConfig) -> ContourParams {
+    ContourParams {
+        closure: cfg.writes_solids(),
+        ..ContourParams::default()
+    }
+}
+
+/// The checkpoint units of the contour phase: with the box closure they are another stage
+/// (`contour-closure`), so a job resumed with an STL output after one without never takes
+/// pieces that lack the closure (it redoes the contouring; the phases before it are
+/// reused), and one resumed without it does not carry the closure along.
+fn contour_units(
+    work: Option<&WorkDir>,
+    params: &ContourParams,
+) -> Result<Option<UnitStore>, ExtractError> {
+    units(
+        work,
+        if params.closure {
+            "contour-closure"
+        } else {
+            "contour"
+        },
+    )
 }
 
 /// The graph-cut's result, saved as one unit.
@@ -1059,14 +1097,14 @@ pub fn mesh_edges_in(
     // phase 3's labels and the edge-points' labels and brick lists.
     let held = regions.iter().map(RegionBrick::heap_bytes).sum::<u64>() + res.heap_bytes();
     let budget = piece_budget(cfg).saturating_sub(held);
-    let cparams = ContourParams::default();
+    let cparams = contour_params(cfg);
     let mut sink = MeshSink::new(labels_out, &grid, budget, work);
     driver.run_ordered_saved(
         "contour",
         "bricks",
         grid.bricks(),
         |b: &Brick| b.index,
-        units(work, "contour")?.as_ref(),
+        contour_units(work, &cparams)?.as_ref(),
         Ok::<_, ExtractError>,
         |b: Brick, scratch: &mut ContourScratch| {
             let core = b.core;
@@ -1123,8 +1161,8 @@ enum Slot {
 }
 
 fn piece_bytes(p: &MeshPiece) -> u64 {
-    (p.vertices.len() * std::mem::size_of::<(u64, [f64; 3])>()
-        + p.quads.len() * std::mem::size_of::<Quad>()) as u64
+    ((p.vertices.len() + p.closure_vertices.len()) * std::mem::size_of::<(u64, [f64; 3])>()
+        + (p.quads.len() + p.closure_quads.len()) * std::mem::size_of::<Quad>()) as u64
 }
 
 impl<'a> PieceStore<'a> {
@@ -1222,7 +1260,10 @@ impl<'w> MeshSink<'w> {
     ) -> Result<(), ExtractError> {
         if let Some(w) = self.labels_out.as_deref_mut() {
             w.write_box(core, labels)
-                .map_err(ExtractError::LabelVolume)?;
+                .map_err(|error| ExtractError::LabelVolume {
+                    path: w.path().to_path_buf(),
+                    error,
+                })?;
         }
         self.stats += out.stats;
         self.pieces.push(brick, out.piece)
@@ -1271,14 +1312,14 @@ pub fn mesh_iso_in(
     let info = volume.info().clone();
     let dims = info.dims;
     let grid = BrickGrid::new(dims, cfg.run.brick, [contour::LABEL_HALO + iso::HALO; 3]);
-    let cparams = ContourParams::default();
+    let cparams = contour_params(cfg);
     let mut sink = MeshSink::new(labels_out, &grid, piece_budget(cfg), work);
     driver.map_bricks_saved(
         "contour",
         SampleForm::F32,
         volume,
         &grid,
-        units(work, "contour")?.as_ref(),
+        contour_units(work, &cparams)?.as_ref(),
         |b: &BrickData, scratch: &mut ContourScratch| {
             let field = IsoField::new(&b.values, &b.brick.sample, &cfg.materials);
             let lext = contour::label_extent(&b.brick.core).intersect(&grid.volume);
