@@ -548,26 +548,9 @@ fn every_error_line_of_the_commands_says_each_thing_once() {
     for o in ["x.ply", "x.vtp", "x.obj", "x.stl"] {
         add(&["extract", &vol, m[0], m[1], m[2], m[3], "-o", &out(o)]);
     }
-    add(&[
-        "extract",
-        &vol,
-        m[0],
-        m[1],
-        m[2],
-        m[3],
-        "--labels",
-        &out("l.nrrd"),
-    ]);
-    add(&[
-        "extract",
-        &vol,
-        m[0],
-        m[1],
-        m[2],
-        m[3],
-        "--edge-points",
-        &out("e.ply"),
-    ]);
+    for (flag, o) in [("--labels", "l.nrrd"), ("--edge-points", "e.ply")] {
+        add(&["extract", &vol, m[0], m[1], m[2], m[3], flag, &out(o)]);
+    }
     let wd = out("wd");
     add(&[
         "extract",

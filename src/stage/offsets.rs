@@ -965,32 +965,36 @@ fn half_level(
             _ => local,
         };
         // A descent that ran out of steps, or stopped between two maxima of |g| while |g|
-        // is still a good share of the edge's, may stand on a shoulder of one wide step (a
-        // cone-beam scan's faces far from its central plane): there the profile goes on
-        // climbing (descending on the −n side) until it reaches, within its tolerance, the
-        // given material's value next beyond the reading — that value is the level. (A
-        // thin part's ridge turns back before.)
-        // A reading on a material (within its tolerance) is that material's flat, as in a
-        // thin layer between two others: no shoulder.
+        // is still a good share of the edge's, on a reading that is no material's (within
+        // its tolerance; a thin layer between two others reads its own), may stand on a
+        // shoulder of one wide step (a cone-beam scan's faces far from its central plane):
+        // there the profile goes on climbing (descending on the −n side) until it reaches,
+        // within its tolerance, the given material's value next beyond the reading — that
+        // value is the level. (A thin part's ridge turns back before.)
         let shoulder = !on_material(q.value as f64)
             && match q.stop {
                 Stop::Capped => true,
                 Stop::Reversed => q.gmag as f64 >= SHOULDER_GMAG * e.gmag as f64,
                 _ => false,
             };
-        let beyond = material_beyond(local, side, &prm.material_values)
-            .filter(|_| shoulder)
+        // The farthest the profile climbs (in this side's sense) from the reading on.
+        let climb = || {
+            let mut far = side * at(q.pos, 0.0);
+            for k in 1..=(SHOULDER_REACH / 0.5) as usize {
+                let v = side * at(q.pos, side * k as f64 * 0.5 * d);
+                if v < far {
+                    break;
+                }
+                far = v;
+            }
+            far
+        };
+        let beyond = shoulder
+            .then(|| material_beyond(local, side, &prm.material_values))
+            .flatten()
             .filter(|&j| {
                 let tol = prm.material_tols.get(j).copied().unwrap_or(0.0);
-                let mut far = side * at(q.pos, 0.0);
-                for k in 1..=(SHOULDER_REACH / 0.5) as usize {
-                    let v = side * at(q.pos, side * k as f64 * 0.5 * d);
-                    if v < far {
-                        break;
-                    }
-                    far = v;
-                }
-                far >= side * prm.material_values[j] - tol
+                climb() >= side * prm.material_values[j] - tol
             });
         (plain, beyond.map(|j| prm.material_values[j]))
     };
