@@ -43,6 +43,9 @@ pub enum Command {
     Slice(SliceArgs),
     /// A multi-material mesh as a PNG, by a software rasterizer (no GPU, no display).
     Render(RenderArgs),
+    /// A report on a multi-material mesh: materials, closed components, the comparison with
+    /// ISO50, pictures (report.json, report.html, components.csv).
+    Report(ReportArgs),
     /// Print the shell completion script for bash, zsh, fish, elvish or powershell.
     Completions(CompletionsArgs),
     /// Print a man page (ctmesh(1), or ctmesh-SUBCOMMAND(1)), or write them all with --dir.
@@ -55,6 +58,14 @@ pub struct InputArgs {
     /// Input volume: .nrrd/.nhdr, .mha/.mhd, .tif/.tiff, a folder of TIFF slices, .raw/.vol
     /// (with --dims and --dtype), .vgi, .pcr or .xtekct.
     pub input: PathBuf,
+    #[command(flatten)]
+    pub raw: RawArgs,
+}
+
+/// How to read a volume besides its path: for headerless raw files their description, and
+/// where decoded caches go.
+#[derive(Debug, Args, Clone, Default)]
+pub struct RawArgs {
     /// Raw volumes: size as X,Y,Z.
     #[arg(long, value_name = "X,Y,Z")]
     pub dims: Option<String>,
@@ -244,6 +255,17 @@ pub struct ExtractArgs {
     /// Surface determination method.
     #[arg(long, value_enum, default_value = "edge")]
     pub method: Method,
+    /// Also write a report of the job into DIR (created if absent): report.json,
+    /// report.html and components.csv — per material volume, interface areas and closed
+    /// components (pores, inclusions), the job's figures per stage, the comparison with
+    /// ISO50 on the same volume, pictures. Holds the mesh (as closed solids) and ISO50's in
+    /// memory.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+    /// With --report: a phantom's truth (OUT.truth.json, as ctmesh phantom writes it), to
+    /// add the accuracy of the mesh and of ISO50 against it.
+    #[arg(long, value_name = "T.truth.json", requires = "report")]
+    pub truth: Option<PathBuf>,
     #[command(flatten)]
     pub tuning: TuningArgs,
     #[command(flatten)]
@@ -379,6 +401,39 @@ pub struct RenderArgs {
     /// Material names for the legend, in label order (default: material 0, material 1, …).
     #[arg(long, value_name = "NAME,NAME,...")]
     pub names: Option<String>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The mesh: a multi-material PLY as extract writes it.
+    pub mesh: PathBuf,
+    /// The folder to write report.json, report.html and components.csv into (created if
+    /// absent).
+    #[arg(short, long, value_name = "DIR")]
+    pub output: PathBuf,
+    /// The volume the mesh was extracted from: adds its box (the surrounding material's
+    /// volume, which components touch the border), the slices and the histogram, and with
+    /// the materials the comparison with ISO50.
+    #[arg(long, value_name = "V")]
+    pub volume: Option<PathBuf>,
+    #[command(flatten)]
+    pub raw: RawArgs,
+    /// The materials the mesh was made with, in label order (names for the tables; with
+    /// --volume also the ISO50 baseline, the slices' grey window and the histogram's ranges).
+    #[command(flatten)]
+    pub materials: MaterialArgs,
+    /// With --volume: the edge-points to draw on the slices (as extract --edge-points
+    /// writes them).
+    #[arg(long, value_name = "E.ply", requires = "volume")]
+    pub edge_points: Option<PathBuf>,
+    /// A phantom's truth (OUT.truth.json), to add the accuracy against it.
+    #[arg(long, value_name = "T.truth.json")]
+    pub truth: Option<PathBuf>,
+    /// Leave out the comparison with ISO50 (which runs the ISO50 method on the volume).
+    #[arg(long)]
+    pub no_iso50: bool,
     #[command(flatten)]
     pub run: RunArgs,
 }

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use crate::cli::{
-    DataTermArg, ExtractArgs, InputArgs, MaterialArgs, Method, NormalsArg, RunArgs, SubvoxelArg,
-    ThresholdArg, TuningArgs,
+    DataTermArg, ExtractArgs, InputArgs, MaterialArgs, Method, NormalsArg, RawArgs, RunArgs,
+    SubvoxelArg, ThresholdArg, TuningArgs,
 };
 use crate::materials::{self, Material};
 use crate::pipeline::{Driver, PipelineError, Progress, ProgressMode};
@@ -176,7 +176,7 @@ impl RunConfig {
 }
 
 /// Reader options from the input flags.
-pub fn open_options(a: &InputArgs) -> Result<OpenOptions, ConfigError> {
+pub fn open_options(a: &RawArgs) -> Result<OpenOptions, ConfigError> {
     let dims = match &a.dims {
         None => None,
         Some(s) => {
@@ -277,6 +277,10 @@ pub struct ExtractConfig {
     /// `--work-dir`, `--resume`.
     pub work_dir: Option<PathBuf>,
     pub resume: bool,
+    /// `--report DIR`: the job report's folder ([`crate::report`]).
+    pub report: Option<PathBuf>,
+    /// `--truth`: a phantom's truth for the report.
+    pub truth: Option<PathBuf>,
 }
 
 /// Checks an output path given with `flag`: its extension is one of `exts` (returned,
@@ -308,6 +312,17 @@ fn output_path(
         )),
         _ => Ok(found),
     }
+}
+
+/// Checks a report folder given with `flag`: if it exists, it is a folder.
+pub fn report_dir(flag: &str, d: &std::path::Path) -> Result<(), ConfigError> {
+    if d.exists() && !d.is_dir() {
+        return Err(flag_error(
+            flag,
+            format!("{}: exists and is not a folder", d.display()),
+        ));
+    }
+    Ok(())
 }
 
 /// `--stl-materials NAME,…`: material names, each once, as indices into `materials`.
@@ -368,12 +383,16 @@ impl ExtractConfig {
                 Some((p.clone(), f))
             }
         };
-        if output.is_none() && a.edge_points.is_none() && a.labels.is_none() {
+        if output.is_none() && a.edge_points.is_none() && a.labels.is_none() && a.report.is_none()
+        {
             return Err(flag_error(
                 "-o/--output",
-                "nothing to write: give -o OUTPUT (or --edge-points / --labels)",
+                "nothing to write: give -o OUTPUT (or --edge-points / --labels / --report)",
             )
             .into());
+        }
+        if let Some(d) = &a.report {
+            report_dir("--report", d)?;
         }
         if let Some(p) = &a.edge_points {
             output_path("--edge-points", p, &["ply"])?;
@@ -407,6 +426,8 @@ impl ExtractConfig {
         cfg.method = a.method;
         cfg.work_dir = a.job.work_dir.clone();
         cfg.resume = a.job.resume;
+        cfg.report = a.report.clone();
+        cfg.truth = a.truth.clone();
         Ok(cfg)
     }
 
@@ -419,7 +440,7 @@ impl ExtractConfig {
         t: &TuningArgs,
         run: RunConfig,
     ) -> anyhow::Result<ExtractConfig> {
-        let open = open_options(input)?;
+        let open = open_options(&input.raw)?;
         let ms = read_materials(materials)?;
         let warnings = materials::validate(&ms)?;
         let positive = |flag: &str, v: Option<f64>, max: f64| -> Result<Option<f64>, ConfigError> {
@@ -481,13 +502,16 @@ impl ExtractConfig {
             value_floor: t.floor == crate::cli::FloorArg::Values,
             work_dir: None,
             resume: false,
+            report: None,
+            truth: None,
         })
     }
 
-    /// Whether the output is the per-material solids (STL), which need the box closure
-    /// of the contouring; no other output reads it.
+    /// Whether the job builds the per-material solids, which need the box closure of the
+    /// contouring: for an STL output, or for a report (its volumes and components are the
+    /// solids'); no other output reads it.
     pub fn writes_solids(&self) -> bool {
-        matches!(self.output, Some((_, MeshFormat::Stl)))
+        matches!(self.output, Some((_, MeshFormat::Stl))) || self.report.is_some()
     }
 
     /// Every setting that shapes the result, as flag → value, for a job's manifest: a

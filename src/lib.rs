@@ -18,7 +18,8 @@
 //! | meshes: seam merge, the per-material solids (box closure), PLY/VTP/OBJ/STL, the independent checker | [`mesh`] |
 //! | materials from flags or a TOML file | [`materials`] |
 //! | histogram and suggested materials (`ctmesh info`) | [`stats`] |
-//! | analytic test volumes with truth (`ctmesh phantom`) | [`phantom`] |
+//! | analytic test volumes with truth (`ctmesh phantom`); a mesh's accuracy against it | [`phantom`], [`phantom::accuracy`] |
+//! | the job report: volumes, components, the comparison with ISO50, the page (`--report`, `ctmesh report`) | [`report`] |
 //! | the commands behind the binary | [`commands`] |
 //! | shell completions and man pages from the same clap definitions | [`commands::completions`], [`commands::man`] |
 //!
@@ -37,6 +38,7 @@ pub mod mesh;
 pub mod phantom;
 pub mod picture;
 pub mod pipeline;
+pub mod report;
 pub mod simd;
 pub mod stage;
 pub mod stats;

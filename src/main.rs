@@ -47,6 +47,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => commands::demo::run(a),
         Command::Slice(a) => commands::slice::run(a),
         Command::Render(a) => commands::render::run(a),
+        Command::Report(a) => commands::report::run(a),
         Command::Completions(a) => commands::completions::run(a),
         Command::Man(a) => commands::man::run(a),
     };

@@ -1,8 +1,9 @@
 //! `ctmesh demo`: the README's first command. Makes the three-material phantom (air,
 //! aluminium, steel with triple junctions), describes it, and runs the whole job on it — the
-//! edge-based method (as PLY, STL solids, VTK PolyData and a coloured PLY) and the ISO50
-//! baseline — writing everything into `--dir`, and draws
-//! the README's pictures of it: the middle z-slice of the edge run (`three_slice.png`),
+//! edge-based method (as PLY, STL solids, VTK PolyData and a coloured PLY, with its report
+//! in `report/`, which compares it with ISO50 and, since the demo knows the truth, both with
+//! the truth) and the ISO50 baseline — writing everything into `--dir`; it prints both
+//! methods' accuracy against the truth, and draws the README's pictures of it: the middle z-slice of the edge run (`three_slice.png`),
 //! the edge mesh rendered (`three_render.png`) and the histogram with the materials'
 //! ranges (`three_histogram.png`).
 
@@ -74,6 +75,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         volume.display().to_string(),
     ];
     a.extend(common.iter().cloned());
+    let report_dir = dir.join("report");
     a.extend([
         "-o".into(),
         edge_out.clone(),
@@ -81,8 +83,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         p("three_edges.ply"),
         "--labels".into(),
         p("three_labels.nrrd"),
+        "--report".into(),
+        report_dir.display().to_string(),
+        "--truth".into(),
+        p("three.truth.json"),
     ]);
-    println!("3. ctmesh extract (edge method) → {edge_out}");
+    println!("3. ctmesh extract (edge method, with its report) → {edge_out}");
     run_cli(&a)?;
     let mut a: Vec<String> = vec![
         "ctmesh".into(),
@@ -131,6 +137,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             c.problems().is_empty()
         );
     }
+    print_accuracy(&report_dir)?;
     println!(
         "   one closed solid (STL) per material: {}",
         ["air", "aluminium", "steel"]
@@ -201,6 +208,63 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     a.extend(run_flags.iter().cloned());
     // The description was printed in step 2; here only the picture is wanted.
     run_quiet_info(&a)?;
+    Ok(())
+}
+
+/// The accuracy of both methods against the phantom's truth, and the report's main
+/// figures, as the edge run's report (`--truth`) holds them.
+fn print_accuracy(report_dir: &std::path::Path) -> Result<()> {
+    let path = report_dir.join("report.json");
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let r: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| path.display().to_string())?;
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    println!(
+        "   against the truth (vertex error in voxels; spurious area: interfaces farther than a voxel from every true one; label accuracy: the truth's materials on both sides):"
+    );
+    for (what, key) in [("edge method", "job"), ("ISO50      ", "iso50")] {
+        let a = &r["accuracy"][key];
+        if a.is_null() {
+            continue;
+        }
+        let comps: Vec<String> = a["components"]
+            .as_array()
+            .map(|c| {
+                c.iter()
+                    .map(|p| format!("{}/{}", p[0], p[1]))
+                    .collect::<Vec<_>>()
+            })
+            .unwrap_or_default();
+        println!(
+            "     {what}: median error {:.3} (p95 {:.3}), spurious area {:.2} %, label accuracy {:.2} %, components (mesh/truth) {}",
+            f(&a["median"]),
+            f(&a["p95"]),
+            100.0 * f(&a["spurious"]),
+            100.0 * f(&a["label_accuracy"]),
+            comps.join(" ")
+        );
+    }
+    let volumes: Vec<String> = r["materials"]
+        .as_array()
+        .map(|ms| {
+            ms.iter()
+                .map(|m| {
+                    format!(
+                        "{} {}",
+                        m["name"].as_str().unwrap_or("?"),
+                        crate::stats::fmt_num(f(&m["volume"]))
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    println!(
+        "   report: {} ({} components; volumes {}; {:.2} % of the surface differs from ISO50's)",
+        report_dir.join("report.html").display(),
+        r["components"].as_array().map_or(0, Vec::len),
+        volumes.join(", "),
+        100.0 * f(&r["iso50"]["differing_fraction"])
+    );
     Ok(())
 }
 

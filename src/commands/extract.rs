@@ -1,5 +1,7 @@
 //! `ctmesh extract`: the main job (CONTRACT.md).
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{Context, Result};
 
 use super::Interrupted;
@@ -9,8 +11,11 @@ use crate::mesh::obj::write_obj;
 use crate::mesh::ply::{PlyFormat, PlyWriter};
 use crate::mesh::points::{PointRecord, write_points_from};
 use crate::mesh::stl::write_stl_of;
-use crate::mesh::{Beyond, Mesh, MeshError, MeshOut, Solids, VtpWriter};
-use crate::pipeline::Halt;
+use crate::mesh::{Beyond, Mesh, MeshError, MeshOut, Solids, Tee, VtpWriter};
+use crate::phantom::Truth;
+use crate::picture::slice::{Marker, Plane, markers};
+use crate::pipeline::{Halt, Memory};
+use crate::report::Job;
 use crate::pipeline::extract::{self, EdgeResult};
 use crate::pipeline::extract::{ExtractError, MeshReport};
 use crate::pipeline::job::{Fingerprint, Manifest, WorkDir};
@@ -31,8 +36,15 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
         }
         None => WorkDir::temporary()?,
     };
+    let truth = match &cfg.truth {
+        Some(p) => Some((
+            super::report::read_truth("--truth", p, Some(vol.info().dims))?,
+            p.clone(),
+        )),
+        None => None,
+    };
     crate::pipeline::install_interrupt_handler()?;
-    let r = run_job(&cfg, &vol, &driver, &work);
+    let r = run_job(&cfg, &vol, &driver, &work, truth);
     match r {
         Err(e)
             if matches!(
@@ -59,6 +71,7 @@ fn run_job(
     vol: &volume::MappedVolume,
     driver: &crate::pipeline::Driver,
     work: &WorkDir,
+    truth: Option<(Truth, PathBuf)>,
 ) -> Result<()> {
     let w = Some(work);
     match cfg.method {
@@ -99,20 +112,110 @@ fn run_job(
                 r.report.sweeps,
                 r.report.block_solves,
             ));
-            if cfg.output.is_some() || cfg.labels.is_some() {
+            if cfg.output.is_some() || cfg.labels.is_some() || cfg.report.is_some() {
                 let mut labels = label_writer(cfg, vol)?;
                 let mut out = MeshOutput::create(cfg)?;
-                let m = extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, &mut out)?;
-                finish(cfg, m, out, labels, driver)?;
+                // With a report the solids are kept beside the output as it is written.
+                let mut solids = Solids::new();
+                let m = if cfg.report.is_some() {
+                    let mut both = Tee(&mut out, &mut solids);
+                    extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, &mut both)?
+                } else {
+                    extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, &mut out)?
+                };
+                finish(cfg, m.clone(), out, labels, driver)?;
+                if let Some(dir) = &cfg.report {
+                    job_report(cfg, vol, driver, dir, Some(&r), m, solids.finish(), truth)?;
+                }
             }
         }
         Method::Iso => {
             let mut labels = label_writer(cfg, vol)?;
             let mut out = MeshOutput::create(cfg)?;
-            let m = extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, &mut out)?;
-            finish(cfg, m, out, labels, driver)?;
+            let mut solids = Solids::new();
+            let m = if cfg.report.is_some() {
+                let mut both = Tee(&mut out, &mut solids);
+                extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, &mut both)?
+            } else {
+                extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, &mut out)?
+            };
+            finish(cfg, m.clone(), out, labels, driver)?;
+            if let Some(dir) = &cfg.report {
+                job_report(cfg, vol, driver, dir, None, m, solids.finish(), truth)?;
+            }
         }
     }
+    Ok(())
+}
+
+/// The job's report (`--report DIR`): the driver's figures so far, the solids just made,
+/// and for the edge method the edge-points for the slices and the ISO50 baseline.
+#[allow(clippy::too_many_arguments)]
+fn job_report(
+    cfg: &ExtractConfig,
+    vol: &volume::MappedVolume,
+    driver: &crate::pipeline::Driver,
+    dir: &Path,
+    edges: Option<&EdgeResult>,
+    mesh: MeshReport,
+    solids: Mesh,
+    truth: Option<(Truth, PathBuf)>,
+) -> Result<()> {
+    let progress = driver.progress();
+    let job = Job {
+        input: cfg.input.display().to_string(),
+        method: format!("{:?}", cfg.method).to_lowercase(),
+        materials: cfg.materials.clone(),
+        parameters: cfg.job_parameters(),
+        threads: driver.threads(),
+        edges: edges.map(|r| r.report.clone()),
+        mesh,
+        seconds: progress.elapsed(),
+        peak_rss_bytes: Memory::now().peak_rss_bytes,
+        stages: progress.stages(),
+    };
+    let spacing = vol.info().spacing;
+    let marks_for = |plane: &Plane| -> Vec<Marker> {
+        match edges {
+            Some(r) => markers(
+                r.points.iter().zip(&r.labels).map(|(e, l)| (e.p, e.n, *l)),
+                spacing,
+                plane,
+            ),
+            None => Vec::new(),
+        }
+    };
+    let shown = cfg.input.file_name().map_or_else(
+        || cfg.input.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let source = match &cfg.output {
+        Some((p, _)) => p.display().to_string(),
+        None => "not written (no -o)".to_string(),
+    };
+    let (iso, iso_note) = match cfg.method {
+        Method::Edge => (Some(super::report::iso_config(cfg, dir)), None),
+        Method::Iso => (
+            None,
+            Some("Not compared: the job's mesh is the ISO50 surface (--method iso).".to_string()),
+        ),
+    };
+    let inputs = super::report::Inputs {
+        flag: "--report",
+        title: format!("ctmesh report: {shown}"),
+        source,
+        mesh: &solids,
+        names: cfg.materials.iter().map(|m| m.name.clone()).collect(),
+        materials: cfg.materials.clone(),
+        volume: Some((vol, &cfg.input)),
+        iso,
+        iso_note,
+        markers: Some(&marks_for),
+        job: Some(job),
+        truth,
+        brick: cfg.run.brick,
+    };
+    super::report::make(dir, inputs, driver)?;
     Ok(())
 }
 

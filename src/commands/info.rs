@@ -88,7 +88,7 @@ fn given_materials(args: &InfoArgs) -> Result<Vec<Material>> {
 /// Analyses the volume and, with `--histogram`, draws its picture.
 pub fn analyse_and_draw(args: &InfoArgs) -> Result<Report> {
     let run = RunConfig::from_args(&args.run)?;
-    let opts = open_options(&args.input)?;
+    let opts = open_options(&args.input.raw)?;
     if let Some(p) = &args.pictures.histogram {
         check_png_path("--histogram", p)?;
     }

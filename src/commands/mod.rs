@@ -10,6 +10,7 @@ pub mod info;
 pub mod man;
 pub mod phantom;
 pub mod render;
+pub mod report;
 pub mod slice;
 
 /// A command stopped by Ctrl-C or SIGTERM (its message says what was kept); the binary

@@ -290,6 +290,49 @@ impl MeshOut for Mesh {
     }
 }
 
+/// Both sinks fed by one merge, each call to both in turn: a file written as it streams and
+/// the per-material solids kept for a report.
+pub struct Tee<'a>(pub &'a mut dyn MeshOut, pub &'a mut dyn MeshOut);
+
+impl MeshOut for Tee<'_> {
+    fn begin(&mut self, vertices: u64, faces: u64) -> Result<(), MeshError> {
+        self.0.begin(vertices, faces)?;
+        self.1.begin(vertices, faces)
+    }
+    fn vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.0.vertex(p)?;
+        self.1.vertex(p)
+    }
+    fn face(&mut self, t: [u32; 3], front: u8, back: u8) -> Result<(), MeshError> {
+        self.0.face(t, front, back)?;
+        self.1.face(t, front, back)
+    }
+    fn box_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        self.0.box_face(t, front, back, beyond)?;
+        self.1.box_face(t, front, back, beyond)
+    }
+    fn closure_vertex(&mut self, p: [f32; 3]) -> Result<(), MeshError> {
+        self.0.closure_vertex(p)?;
+        self.1.closure_vertex(p)
+    }
+    fn closure_face(
+        &mut self,
+        t: [u32; 3],
+        front: u8,
+        back: u8,
+        beyond: Beyond,
+    ) -> Result<(), MeshError> {
+        self.0.closure_face(t, front, back, beyond)?;
+        self.1.closure_face(t, front, back, beyond)
+    }
+}
+
 /// The vertex and triangle counts of pieces, known before they are merged (a PLY header
 /// comes first).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

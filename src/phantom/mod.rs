@@ -42,6 +42,7 @@
 //! Noise is Gaussian from a counter-based hash of (seed, global voxel index), so a volume is
 //! the same bytes whatever the slab size or thread count.
 
+pub mod accuracy;
 pub mod analytic;
 pub mod named;
 pub mod render;

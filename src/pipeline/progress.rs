@@ -2,6 +2,10 @@
 //! on stderr for job schedulers (`--progress json`), or nothing (`--quiet`).
 //!
 //! Only the driver ([`super`]) creates stages; stages of the method never see this.
+//!
+//! Every finished stage is also recorded ([`StageRecord`]: wall time, units, the largest
+//! resident memory seen while it ran), whatever the display, so a job report can list the
+//! time and memory per stage ([`Progress::stages`]).
 
 use std::io::{IsTerminal, Write};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -59,11 +63,31 @@ enum Sink {
     Json(Mutex<()>),
 }
 
+/// One finished stage, as [`Progress::stages`] lists it.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct StageRecord {
+    pub name: String,
+    /// Its work units and what they are ("bricks", "blocks", …).
+    pub units: u64,
+    pub unit: String,
+    /// Wall seconds from its start to its end.
+    pub seconds: f64,
+    /// The largest resident memory sampled while it ran (at its start, its end, and at
+    /// least every [`MEMORY_SAMPLE`] of its progress), and of it the anonymous part.
+    pub peak_rss_bytes: u64,
+    pub peak_rss_anon_bytes: u64,
+}
+
+/// How often a running stage samples the process's memory for its [`StageRecord`].
+pub const MEMORY_SAMPLE: Duration = Duration::from_millis(100);
+
 /// The job's progress reporter; cheap to clone.
 #[derive(Clone)]
 pub struct Progress {
     sink: Arc<Sink>,
     start: Instant,
+    /// The finished stages, in the order they finished.
+    log: Arc<Mutex<Vec<StageRecord>>>,
 }
 
 impl Progress {
@@ -82,7 +106,18 @@ impl Progress {
         Progress {
             sink: Arc::new(sink),
             start: Instant::now(),
+            log: Arc::new(Mutex::new(Vec::new())),
         }
+    }
+
+    /// The stages finished so far, in the order they finished.
+    pub fn stages(&self) -> Vec<StageRecord> {
+        self.log.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// Seconds since this reporter was made (the job's start).
+    pub fn elapsed(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
     }
 
     pub fn quiet() -> Progress {
@@ -109,11 +144,13 @@ impl Progress {
         let s = Stage {
             progress: self.clone(),
             name: name.to_string(),
+            unit: unit.to_string(),
             total,
             done: AtomicU64::new(0),
             started: Instant::now(),
             last_json: Mutex::new(None),
             last_percent: AtomicU64::new(0),
+            peak: Mutex::new((Instant::now(), Memory::now())),
             bar,
         };
         s.emit(true);
@@ -140,12 +177,15 @@ impl Progress {
 pub struct Stage {
     progress: Progress,
     name: String,
+    unit: String,
     total: u64,
     done: AtomicU64,
     started: Instant,
     last_json: Mutex<Option<Instant>>,
     /// The whole percent of `total` at the last JSON line.
     last_percent: AtomicU64,
+    /// When memory was last sampled, and the largest seen (per field).
+    peak: Mutex<(Instant, Memory)>,
     bar: Option<ProgressBar>,
 }
 
@@ -155,7 +195,21 @@ impl Stage {
         if let Some(b) = &self.bar {
             b.inc(n);
         }
+        self.sample(false);
         self.emit(false);
+    }
+
+    /// Samples the memory if [`MEMORY_SAMPLE`] has passed since the last sample (or
+    /// `force`), keeping the largest values.
+    fn sample(&self, force: bool) {
+        let mut p = self.peak.lock().unwrap_or_else(|e| e.into_inner());
+        if !force && p.0.elapsed() < MEMORY_SAMPLE {
+            return;
+        }
+        let m = Memory::now();
+        p.0 = Instant::now();
+        p.1.rss_bytes = p.1.rss_bytes.max(m.rss_bytes);
+        p.1.rss_anon_bytes = p.1.rss_anon_bytes.max(m.rss_anon_bytes);
     }
 
     pub fn total(&self) -> u64 {
@@ -173,6 +227,21 @@ impl Stage {
             b.finish();
         }
         self.emit(true);
+        self.sample(true);
+        let peak = self.peak.lock().unwrap_or_else(|e| e.into_inner()).1;
+        let record = StageRecord {
+            name: self.name.clone(),
+            units: self.total,
+            unit: self.unit.clone(),
+            seconds: self.started.elapsed().as_secs_f64(),
+            peak_rss_bytes: peak.rss_bytes,
+            peak_rss_anon_bytes: peak.rss_anon_bytes,
+        };
+        self.progress
+            .log
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push(record);
     }
 
     fn emit(&self, force: bool) {
