@@ -383,8 +383,7 @@ impl ExtractConfig {
                 Some((p.clone(), f))
             }
         };
-        if output.is_none() && a.edge_points.is_none() && a.labels.is_none() && a.report.is_none()
-        {
+        if output.is_none() && a.edge_points.is_none() && a.labels.is_none() && a.report.is_none() {
             return Err(flag_error(
                 "-o/--output",
                 "nothing to write: give -o OUTPUT (or --edge-points / --labels / --report)",

@@ -14,11 +14,11 @@ use crate::mesh::stl::write_stl_of;
 use crate::mesh::{Beyond, Mesh, MeshError, MeshOut, Solids, Tee, VtpWriter};
 use crate::phantom::Truth;
 use crate::picture::slice::{Marker, Plane, markers};
-use crate::pipeline::{Halt, Memory};
-use crate::report::Job;
 use crate::pipeline::extract::{self, EdgeResult};
 use crate::pipeline::extract::{ExtractError, MeshReport};
 use crate::pipeline::job::{Fingerprint, Manifest, WorkDir};
+use crate::pipeline::{Halt, Memory};
+use crate::report::Job;
 use crate::volume::writer::NrrdBrickWriter;
 use crate::volume::{self, Volume};
 

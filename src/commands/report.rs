@@ -124,10 +124,13 @@ pub fn make(dir: &Path, inp: Inputs, driver: &Driver) -> Result<Report> {
     let progress = driver.progress().clone();
     let info = inp.volume.map(|(v, _)| v.info().clone());
     let bounds = info.as_ref().map(VolumeBox::of);
-    let solids_given = inp.mesh.front.iter().chain(&inp.mesh.back).any(|&m| m == OUTSIDE);
-    let a = driver
-        .pool()
-        .install(|| analyse(inp.mesh, bounds.as_ref()));
+    let solids_given = inp
+        .mesh
+        .front
+        .iter()
+        .chain(&inp.mesh.back)
+        .any(|&m| m == OUTSIDE);
+    let a = driver.pool().install(|| analyse(inp.mesh, bounds.as_ref()));
     let interfaces = if solids_given {
         interface_mesh(inp.mesh)
     } else {
@@ -480,8 +483,7 @@ pub fn print_summary(r: &Report, dir: &Path) {
         println!(
             "  {:<12} volume {:>12}  area {:>12}  {} components",
             m.name,
-            m.volume
-                .map_or("-".to_string(), crate::stats::fmt_num),
+            m.volume.map_or("-".to_string(), crate::stats::fmt_num),
             crate::stats::fmt_num(m.area),
             m.components
         );

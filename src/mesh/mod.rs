@@ -30,8 +30,8 @@ use std::path::PathBuf;
 
 pub use check::{MaterialCheck, MeshCheck, SurfaceCheck, check, check_surface};
 pub use merge::{
-    Beyond, Merger, MeshOut, MeshPiece, NO_VERTEX, OUTSIDE, Pass, Quad, Solids, Tee, Totals,
-    merge, merge_slabs, solids,
+    Beyond, Merger, MeshOut, MeshPiece, NO_VERTEX, OUTSIDE, Pass, Quad, Solids, Tee, Totals, merge,
+    merge_slabs, solids,
 };
 pub use obj::write_obj;
 pub use ply::{PlyFormat, PlyStream, PlyWriter, read_ply, write_ply, write_ply_to};

@@ -221,7 +221,8 @@ impl<'a> Grid<'a> {
                 break;
             }
         }
-        best.map(|(d, t)| (d.sqrt(), t)).filter(|&(d, _)| d <= radius)
+        best.map(|(d, t)| (d.sqrt(), t))
+            .filter(|&(d, _)| d <= radius)
     }
 }
 
@@ -443,7 +444,11 @@ mod tests {
                 ..Mesh::default()
             };
             for k in 0..m.faces.len() {
-                let cx = m.faces[k].iter().map(|&i| m.vertices[i as usize][0]).sum::<f32>() / 3.0;
+                let cx = m.faces[k]
+                    .iter()
+                    .map(|&i| m.vertices[i as usize][0])
+                    .sum::<f32>()
+                    / 3.0;
                 if f(cx) {
                     out.faces.push(m.faces[k]);
                     out.front.push(m.front[k]);
@@ -457,7 +462,8 @@ mod tests {
         let mut both = l.clone();
         let off = both.vertices.len() as u32;
         both.vertices.extend(&r.vertices);
-        both.faces.extend(r.faces.iter().map(|f| f.map(|i| i + off)));
+        both.faces
+            .extend(r.faces.iter().map(|f| f.map(|i| i + off)));
         both.front.extend(&r.front);
         both.back.extend(&r.back);
         let c = compare(

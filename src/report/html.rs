@@ -193,12 +193,18 @@ pub fn page(r: &Report, pictures: &[Picture]) -> String {
     o.push_str("<div class=\"cards\">");
     for m in &r.materials {
         let v = m.volume.map_or("–".to_string(), num);
-        let f = m.volume_fraction.map_or(String::new(), |f| format!(" ({})", pct(f)));
+        let f = m
+            .volume_fraction
+            .map_or(String::new(), |f| format!(" ({})", pct(f)));
         card(&mut o, &format!("{v}{f}"), &format!("{}: volume", m.name));
     }
     card(&mut o, &r.components.len().to_string(), "closed components");
     if let Some(c) = &r.iso50 {
-        card(&mut o, &pct(c.differing_fraction), "of the surface differs from ISO50");
+        card(
+            &mut o,
+            &pct(c.differing_fraction),
+            "of the surface differs from ISO50",
+        );
         card(
             &mut o,
             &format!("{} voxel", num(c.distance_median_voxels)),
@@ -301,11 +307,7 @@ pub fn page(r: &Report, pictures: &[Picture]) -> String {
                 num(c.equivalent_diameter),
                 opt(c.sphericity),
                 esc(&triple(c.centroid)),
-                esc(&format!(
-                    "{} … {}",
-                    triple(c.bbox_min),
-                    triple(c.bbox_max)
-                )),
+                esc(&format!("{} … {}", triple(c.bbox_min), triple(c.bbox_max))),
                 c.cavities.to_string(),
                 c.touches_border
                     .map_or("–", |b| if b { "yes" } else { "no" })
@@ -344,7 +346,12 @@ pub fn page(r: &Report, pictures: &[Picture]) -> String {
             };
             kv(
                 "differing area, this mesh",
-                format!("{} ({} of {})", num(c.differing_area), pct(c.differing_fraction), num(c.area)),
+                format!(
+                    "{} ({} of {})",
+                    num(c.differing_area),
+                    pct(c.differing_fraction),
+                    num(c.area)
+                ),
             );
             kv(
                 "differing area, ISO50",
@@ -367,7 +374,11 @@ pub fn page(r: &Report, pictures: &[Picture]) -> String {
             );
             kv(
                 "no counterpart within the search radius",
-                format!("{} (radius {})", num(c.unmatched_area), num(c.search_radius)),
+                format!(
+                    "{} (radius {})",
+                    num(c.unmatched_area),
+                    num(c.search_radius)
+                ),
             );
             o.push_str("</dl>\n");
             let rows: Vec<Vec<String>> = c

@@ -368,7 +368,11 @@ pub fn paths(dir: &Path) -> [PathBuf; 3] {
 
 /// Writes `report.json`, `report.html` and `components.csv` into `dir` (created if
 /// absent), each under a temporary name, renamed once all three are complete.
-pub fn write(dir: &Path, report: &Report, pictures: &[Picture]) -> Result<[PathBuf; 3], ReportError> {
+pub fn write(
+    dir: &Path,
+    report: &Report,
+    pictures: &[Picture],
+) -> Result<[PathBuf; 3], ReportError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |error| ReportError::Io { path, error }

@@ -165,9 +165,8 @@ impl Component {
     /// The area of the ball of the same volume over the area, `π^(1/3)·(6V)^(2/3) / A`
     /// (1 for a ball, less for any other shape).
     pub fn sphericity(&self) -> Option<f64> {
-        (self.area > 0.0 && self.volume > 0.0).then(|| {
-            std::f64::consts::PI.cbrt() * (6.0 * self.volume).powf(2.0 / 3.0) / self.area
-        })
+        (self.area > 0.0 && self.volume > 0.0)
+            .then(|| std::f64::consts::PI.cbrt() * (6.0 * self.volume).powf(2.0 / 3.0) / self.area)
     }
 }
 
@@ -539,7 +538,12 @@ pub fn analyse(mesh: &Mesh, bounds: Option<&VolumeBox>) -> Analysis {
                         .into_iter()
                         .map(|s| s as usize)
                         .filter(|&s| shells[s].volume > 0.0)
-                        .min_by(|&a, &b| shells[a].volume.total_cmp(&shells[b].volume).then(a.cmp(&b)))
+                        .min_by(|&a, &b| {
+                            shells[a]
+                                .volume
+                                .total_cmp(&shells[b].volume)
+                                .then(a.cmp(&b))
+                        })
                 })
                 .collect();
             for (&i, o) in negative.iter().zip(found) {
@@ -687,7 +691,12 @@ pub fn interface_mesh(solids: &Mesh) -> Mesh {
     }
     // The interface vertices come first and every one is used; those of the closure alone
     // come after them.
-    let used = m.faces.iter().flatten().max().map_or(0, |&i| i as usize + 1);
+    let used = m
+        .faces
+        .iter()
+        .flatten()
+        .max()
+        .map_or(0, |&i| i as usize + 1);
     m.vertices = solids.vertices[..used].to_vec();
     m
 }
@@ -742,11 +751,18 @@ mod tests {
         assert_eq!(a.components[0].material, 1, "largest first");
         // The centroid of the cube less its cavities.
         let cx = (1000.0 * 5.0 - 8.0 * 3.0 - 27.0 * 7.5) / 965.0;
-        assert!((c1[0].centroid[0] - cx).abs() < 1e-9, "{:?}", c1[0].centroid);
+        assert!(
+            (c1[0].centroid[0] - cx).abs() < 1e-9,
+            "{:?}",
+            c1[0].centroid
+        );
         // Without the box the surrounding material's volume is not known, nor the border.
         assert_eq!(a.materials[0].volume, None);
         assert_eq!(c1[0].touches_border, None);
-        assert_eq!(a.interfaces, vec![(0, 1, 600.0), (1, 2, 24.0), (1, 3, 54.0)]);
+        assert_eq!(
+            a.interfaces,
+            vec![(0, 1, 600.0), (1, 2, 24.0), (1, 3, 54.0)]
+        );
         let s = c1[0].sphericity().unwrap();
         assert!(s > 0.0 && s < 1.0);
     }
