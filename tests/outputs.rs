@@ -600,6 +600,21 @@ fn every_error_line_of_the_commands_says_each_thing_once() {
     ]);
     add(&["slice", &missing, m[0], m[1], m[2], m[3], "-o", &slice]);
     add(&["demo", "--dir", &out("demo")]);
+    add(&[
+        "extract",
+        &vol,
+        m[0],
+        m[1],
+        m[2],
+        m[3],
+        "--report",
+        &out("rep"),
+    ]);
+    add(&["report", &ply, "-o", &out("rep")]);
+    let rep = dir.join("rep").display().to_string();
+    add(&["report", &missing_ply, "-o", &rep]);
+    add(&["report", &not_ply, "-o", &rep]);
+    add(&["report", &ply, "-o", &rep, "--volume", &missing]);
     let mut failures = Vec::new();
     for args in &cases {
         let refs: Vec<&str> = args.iter().map(String::as_str).collect();

@@ -29,13 +29,6 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
     for w in &cfg.warnings {
         eprintln!("ctmesh: warning: {w}");
     }
-    let work = match &cfg.work_dir {
-        Some(dir) => {
-            let fp = Fingerprint::of(vol.info(), vol.data(), driver.pool());
-            WorkDir::open(dir, cfg.resume, &Manifest::new(fp, cfg.job_parameters()))?
-        }
-        None => WorkDir::temporary()?,
-    };
     let truth = match &cfg.truth {
         Some(p) => Some((
             super::report::read_truth("--truth", p, Some(vol.info().dims))?,
@@ -43,6 +36,16 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
         )),
         None => None,
     };
+    let work = match &cfg.work_dir {
+        Some(dir) => {
+            let fp = Fingerprint::of(vol.info(), vol.data(), driver.pool());
+            WorkDir::open(dir, cfg.resume, &Manifest::new(fp, cfg.job_parameters()))?
+        }
+        None => WorkDir::temporary()?,
+    };
+    if let Some(d) = &cfg.report {
+        std::fs::create_dir_all(d).with_context(|| format!("--report {}", d.display()))?;
+    }
     crate::pipeline::install_interrupt_handler()?;
     let r = run_job(&cfg, &vol, &driver, &work, truth);
     match r {

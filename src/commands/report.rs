@@ -11,7 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 
 use crate::cli::{Method, ReportArgs, TuningArgs};
 use crate::config::{ExtractConfig, RunConfig, flag_error, open_options, read_materials};
@@ -361,12 +361,12 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let run = RunConfig::from_args(&args.run)?;
     let driver = run.driver()?;
     let mats = read_materials(&args.materials)?;
+    let mesh = read_ply(&args.mesh)?;
     if !mats.is_empty() {
         for w in crate::materials::validate(&mats)? {
             eprintln!("ctmesh: warning: {w}");
         }
     }
-    let mesh = read_ply(&args.mesh)?;
     if let Some(m) = mesh.max_material()
         && !mats.is_empty()
         && m as usize >= mats.len()
@@ -469,6 +469,8 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         truth,
         brick: run.brick,
     };
+    std::fs::create_dir_all(&args.output)
+        .with_context(|| format!("-o/--output {}", args.output.display()))?;
     crate::pipeline::install_interrupt_handler()?;
     let r = make(&args.output, inputs, &driver)?;
     if !args.run.quiet {

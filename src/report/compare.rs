@@ -319,8 +319,7 @@ pub fn compare(job: &Surface, iso: &Surface, bounds: &VolumeBox) -> Comparison {
     let mut dist: Vec<(f64, f64)> = Vec::with_capacity(job.len() + iso.len());
     let mut bins: [Vec<f64>; 3] = std::array::from_fn(|a| vec![0.0; bounds.dims[a] as usize]);
     for (s, m, is_iso) in [(job, &from_job, false), (iso, &from_iso, true)] {
-        for k in 0..s.len() {
-            let (d, differs) = m[k];
+        for (k, &(d, differs)) in m.iter().enumerate() {
             let a = s.area[k];
             dist.push((d, a));
             let p = pairs.entry(s.pair[k]).or_insert_with(|| PairComparison {
@@ -386,6 +385,15 @@ pub fn compare(job: &Surface, iso: &Surface, bounds: &VolumeBox) -> Comparison {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn quantiles_are_weighted_by_area() {
+        let v = [(0.1, 1.0), (0.2, 1.0), (0.3, 2.0)];
+        assert_eq!(weighted_quantile(&v, 0.25), 0.1);
+        assert_eq!(weighted_quantile(&v, 0.5), 0.2);
+        assert_eq!(weighted_quantile(&v, 0.51), 0.3);
+        assert!(weighted_quantile(&[], 0.5).is_nan());
+    }
 
     #[test]
     fn closest_points_on_a_triangle() {
@@ -475,7 +483,9 @@ mod tests {
         assert!((c.area_iso50 - 150.0).abs() < 1e-9);
         assert!((c.differing_area - 50.0).abs() < 1e-9, "{c:?}");
         assert!((c.differing_area_iso50 - 100.0).abs() < 1e-9, "{c:?}");
-        assert!((c.distance_median - 0.25).abs() < 1e-6, "{c:?}");
+        // Pooled: 100 of area at 0.25 (the shifted sheet, both ways), 150 at 0.4 (the layer's
+        // two faces and the sheet above them).
+        assert!((c.distance_median - 0.4).abs() < 1e-6, "{c:?}");
         assert!((c.distance_p95 - 0.4).abs() < 1e-6, "{c:?}");
         assert_eq!(c.unmatched_area, 0.0);
         let s = c.slice.unwrap();

@@ -135,9 +135,9 @@ fn card(out: &mut String, value: &str, label: &str) {
 }
 
 fn figure(out: &mut String, p: &Picture) {
-    let _ = write!(
+    let _ = writeln!(
         out,
-        "<figure id=\"{id}\"><img src=\"{src}\" width=\"{w}\" height=\"{h}\" alt=\"{alt}\"><figcaption><b>{title}.</b> {cap}</figcaption></figure>\n",
+        "<figure id=\"{id}\"><img src=\"{src}\" width=\"{w}\" height=\"{h}\" alt=\"{alt}\"><figcaption><b>{title}.</b> {cap}</figcaption></figure>",
         id = esc(&p.id),
         src = p.data_uri(),
         w = p.width,
@@ -180,9 +180,9 @@ pub fn page(r: &Report, pictures: &[Picture]) -> String {
             esc(&triple(v.spacing))
         );
     }
-    let _ = write!(
+    let _ = writeln!(
         o,
-        " Lengths in the volume's units (its spacing's), areas in units², volumes in units³. ctmesh {}.</p>\n",
+        " Lengths in the volume's units (its spacing's), areas in units², volumes in units³. ctmesh {}.</p>",
         esc(&r.ctmesh)
     );
     for w in &r.warnings {

@@ -277,13 +277,13 @@ fn shells_of(mesh: &Mesh, faces: &[(u32, bool)]) -> Vec<Vec<(u32, bool)>> {
     }
     let mut index = vec![u32::MAX; faces.len()];
     let mut out: Vec<Vec<(u32, bool)>> = Vec::new();
-    for i in 0..faces.len() {
+    for (i, &f) in faces.iter().enumerate() {
         let r = find(&mut parent, i as u32) as usize;
         if index[r] == u32::MAX {
             index[r] = out.len() as u32;
             out.push(Vec::new());
         }
-        out[index[r] as usize].push(faces[i]);
+        out[index[r] as usize].push(f);
     }
     out
 }
@@ -603,16 +603,10 @@ pub fn analyse(mesh: &Mesh, bounds: Option<&VolumeBox>) -> Analysis {
                     // less the caps (which the orphans hold) are its border.
                     let bv = b.volume();
                     let border = (b.area() - ba).max(0.0);
-                    let mut m = [0.0; 3];
-                    for &i in &orphans {
-                        for c in 0..3 {
-                            m[c] += shells[i].moment[c];
-                        }
-                    }
                     let bc = sub(b.centre(), centre);
-                    for c in 0..3 {
-                        m[c] += bv * bc[c];
-                    }
+                    let m: [f64; 3] = std::array::from_fn(|c| {
+                        bv * bc[c] + orphans.iter().map(|&i| shells[i].moment[c]).sum::<f64>()
+                    });
                     comps.push(Component {
                         material: j,
                         volume: bv + v,
@@ -783,7 +777,8 @@ mod tests {
             .map(|c| c.volume)
             .collect();
         v1.sort_by(f64::total_cmp);
-        assert_eq!(v1, vec![1728.0 - 8.0, 8000.0 - 4096.0]);
+        assert_eq!(v1.len(), 2);
+        assert!((v1[0] - (1728.0 - 8.0)).abs() < 1e-9 && (v1[1] - (8000.0 - 4096.0)).abs() < 1e-9);
         // The pocket of material 0 is a component of it (with its island as cavity).
         let pocket: Vec<&Component> = a
             .components
@@ -791,7 +786,8 @@ mod tests {
             .filter(|c| c.material == 0 && !c.outside)
             .collect();
         assert_eq!(pocket.len(), 1);
-        assert_eq!(pocket[0].volume, 4096.0 - 1728.0);
+        assert!((pocket[0].volume - (4096.0 - 1728.0)).abs() < 1e-9);
+        assert_eq!(pocket[0].cavities, 1);
     }
 
     #[test]
