@@ -387,6 +387,52 @@ fn material_volumes_components_and_border_flags_match_the_analytic_truth() {
     assert!(r3["components"][0]["touches_border"].is_null());
 }
 
+#[test]
+fn under_a_wider_blur_small_round_pores_read_small_by_the_blurred_balls_shift() {
+    // A known limit, held so it cannot get worse unseen: the surface of a blurred ball lies
+    // about (σ² + 1/12)/R inside the true one (ISO50's exactly, `src/phantom/mod.rs`), and
+    // the edge method's too, so a round pore's volume reads small by about 3·(σ² + 1/12)/R²
+    // of it: at PSF 1, 9 % for a radius of 6 voxels and 22 % for 4; at PSF 0.5 (the casting
+    // above) 1 % for 7.5. The report's volumes are the mesh's.
+    let dir = tempfile::tempdir().unwrap();
+    let mut scene = casting();
+    scene.name = "blurred".into();
+    scene.size = [48, 48, 48];
+    scene.psf = 1.0;
+    scene.primitives = vec![
+        cuboid([23.6, 23.4, 23.5], [19.0, 19.0, 19.0], [0.0; 3], 1),
+        ball([15.2, 15.9, 23.1], 6.0, 0),
+        ball([32.1, 30.4, 24.3], 4.0, 0),
+    ];
+    let (vol, flags) = write(&scene, dir.path());
+    let rep = dir.path().join("report");
+    let mut args: Vec<String> = vec!["extract".into(), vol.display().to_string()];
+    args.extend(flags);
+    args.extend(["--report".into(), rep.display().to_string(), "-q".into()]);
+    run(&args);
+    let r = read_report(&rep);
+    for (centre, radius) in [([15.2, 15.9, 23.1], 6.0), ([32.1, 30.4, 24.3], 4.0)] {
+        let t = Truly {
+            material: "air",
+            volume: ball_volume(radius),
+            centroid: centre,
+            touches_border: false,
+        };
+        let c = nearest(&r, &t);
+        let e = f(&c["volume"]) / t.volume - 1.0;
+        let shift = (1.0 + 1.0 / 12.0) / radius;
+        let expected = (1.0 - shift / radius).powi(3) - 1.0;
+        eprintln!(
+            "PSF 1: pore of radius {radius}: volume {:.1} of {:.1} ({:+.1} %; a blurred ball's shift gives {:+.1} %)",
+            f(&c["volume"]),
+            t.volume,
+            100.0 * e,
+            100.0 * expected
+        );
+        assert!(e < 0.0 && e > 1.3 * expected, "radius {radius}: {e}");
+    }
+}
+
 /// The area of the interface between materials `a` and `b` of `scene` inside its box, by
 /// sampling every primitive's surface finely (each interface point lies on the surface of
 /// the primitive that wins there) and looking up the materials on either side.

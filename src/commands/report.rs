@@ -130,7 +130,14 @@ pub fn make(dir: &Path, inp: Inputs, driver: &Driver) -> Result<Report> {
         .iter()
         .chain(&inp.mesh.back)
         .any(|&m| m == OUTSIDE);
+    let clock = std::time::Instant::now();
     let a = driver.pool().install(|| analyse(inp.mesh, bounds.as_ref()));
+    progress.message(&format!(
+        "report: {} components of {} materials ({:.2} s)",
+        a.components.len(),
+        a.materials.len(),
+        clock.elapsed().as_secs_f64()
+    ));
     let interfaces = if solids_given {
         interface_mesh(inp.mesh)
     } else {
@@ -160,17 +167,24 @@ pub fn make(dir: &Path, inp: Inputs, driver: &Driver) -> Result<Report> {
             let mut solids = Solids::new();
             extract::mesh_iso_in(cfg, vol, driver, None, None, &mut solids)?;
             let iso = solids.finish();
-            let (c, ia) = driver.pool().install(|| {
-                let c = compare(&Surface::of(&interfaces, b), &Surface::of(&iso, b), b);
-                (c, analyse(&iso, Some(b)))
-            });
+            let clock = std::time::Instant::now();
+            let c = driver
+                .pool()
+                .install(|| compare(&Surface::of(&interfaces, b), &Surface::of(&iso, b), b));
             progress.message(&format!(
-                "report: against ISO50 {:.2} % of the surface differs ({} of {}), distance median {} p95 {}",
+                "report: against ISO50 {:.2} % of the surface differs ({} of {}), distance median {} p95 {} ({:.2} s)",
                 100.0 * c.differing_fraction,
                 crate::stats::fmt_num(c.differing_area),
                 crate::stats::fmt_num(c.area),
                 crate::stats::fmt_num(c.distance_median),
                 crate::stats::fmt_num(c.distance_p95),
+                clock.elapsed().as_secs_f64()
+            ));
+            let clock = std::time::Instant::now();
+            let ia = driver.pool().install(|| analyse(&iso, Some(b)));
+            progress.message(&format!(
+                "report: ISO50's volumes ({:.2} s)",
+                clock.elapsed().as_secs_f64()
             ));
             report.with_iso50(c, &ia);
             iso_mesh = Some(interface_mesh(&iso));

@@ -3,7 +3,8 @@
 //!
 //! Both meshes are taken as their interfaces inside the volume (faces on the box left out).
 //! For every face of one, the nearest point of the other is found (a uniform grid of
-//! triangles, one cell a voxel, searched ring by ring out to [`SEARCH_VOXELS`]); the face
+//! triangles, one cell a voxel, searched ring by ring until no unseen cell can hold a
+//! nearer point, out to [`SEARCH_VOXELS`]); the face
 //! **differs** when the triangle holding that point separates another unordered pair of
 //! materials, or when there is none within the search radius. The *differing area* is the
 //! area of the job's faces that differ, *differing area ISO50* that of ISO50's — where ISO50
@@ -24,7 +25,7 @@ use super::solids::{VolumeBox, triangle_area};
 use crate::mesh::{Mesh, OUTSIDE};
 
 /// How far the nearest-point search reaches, in voxels (the largest spacing).
-pub const SEARCH_VOXELS: f64 = 5.0;
+pub const SEARCH_VOXELS: f64 = 4.0;
 
 /// One mesh's interfaces inside the volume.
 pub struct Surface {
@@ -125,14 +126,22 @@ fn distance2(p: [f64; 3], t: &[[f64; 3]; 3]) -> f64 {
     d2(std::array::from_fn(|i| a[i] + ab[i] * v + ac[i] * w))
 }
 
-/// A surface's triangles by grid cell: `(cell key, triangle)` sorted, every cell a
-/// triangle's bounding box overlaps.
+/// A surface's triangles by grid cell (cells of [`CELL_VOXELS`]): every cell a triangle's
+/// bounding box overlaps lists it.
 struct Grid<'a> {
     surface: &'a Surface,
     lo: [f64; 3],
     cell: f64,
+    /// `(cell key, triangle)`, sorted.
     items: Vec<(u64, u32)>,
+    /// Cell key → its range of `items`.
+    cells: std::collections::HashMap<u64, (u32, u32)>,
 }
+
+/// Edge of a grid cell, in voxels: triangles are about a voxel across, so a cell holds a few
+/// and most nearest points are found in the first cell or its ring (cells farther than the
+/// best point found so far are skipped).
+const CELL_VOXELS: f64 = 1.0;
 
 const BITS: u32 = 21;
 
@@ -175,36 +184,58 @@ impl<'a> Grid<'a> {
             })
             .collect();
         items.par_sort_unstable();
+        let mut cells = std::collections::HashMap::new();
+        let mut i = 0;
+        while i < items.len() {
+            let mut j = i;
+            while j < items.len() && items[j].0 == items[i].0 {
+                j += 1;
+            }
+            cells.insert(items[i].0, (i as u32, j as u32));
+            i = j;
+        }
         Grid {
             surface,
             lo,
             cell,
             items,
+            cells,
         }
     }
 
     fn cell_items(&self, c: [i64; 3]) -> &[(u64, u32)] {
-        let Some(k) = key(c) else {
-            return &[];
-        };
-        let a = self.items.partition_point(|x| x.0 < k);
-        let b = self.items.partition_point(|x| x.0 <= k);
-        &self.items[a..b]
+        match key(c).and_then(|k| self.cells.get(&k)) {
+            Some(&(a, b)) => &self.items[a as usize..b as usize],
+            None => &[],
+        }
     }
 
     /// The nearest triangle to `p` within `radius`: `(distance, triangle)`.
     fn nearest(&self, p: [f64; 3], radius: f64) -> Option<(f64, u32)> {
         let c: [i64; 3] = std::array::from_fn(|i| ((p[i] - self.lo[i]) / self.cell).floor() as i64);
-        let rings = (radius / self.cell).ceil() as i64 + 1;
         let mut best: Option<(f64, u32)> = None;
-        for r in 0..=rings {
+        for r in 0i64.. {
             for dz in -r..=r {
                 for dy in -r..=r {
                     for dx in -r..=r {
                         if dx.abs().max(dy.abs()).max(dz.abs()) != r {
                             continue;
                         }
-                        for &(_, t) in self.cell_items([c[0] + dx, c[1] + dy, c[2] + dz]) {
+                        let q = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        // A cell farther than the best found cannot hold a nearer point.
+                        if let Some((b, _)) = best {
+                            let gap: f64 = (0..3)
+                                .map(|i| {
+                                    let lo = self.lo[i] + q[i] as f64 * self.cell;
+                                    let g = (lo - p[i]).max(p[i] - lo - self.cell).max(0.0);
+                                    g * g
+                                })
+                                .sum();
+                            if gap >= b {
+                                continue;
+                            }
+                        }
+                        for &(_, t) in self.cell_items(q) {
                             let d = distance2(p, &self.surface.tri[t as usize]);
                             if best.is_none_or(|(b, bt)| d < b || (d == b && t < bt)) {
                                 best = Some((d, t));
@@ -213,11 +244,16 @@ impl<'a> Grid<'a> {
                     }
                 }
             }
-            // Every triangle not yet seen lies in a cell of ring r + 1 or beyond, at least
-            // r cells away.
-            if let Some((d, _)) = best
-                && d.sqrt() <= r as f64 * self.cell
-            {
+            // Every triangle not yet seen lies outside the block of cells searched, at least
+            // `margin` from p.
+            let margin = (0..3)
+                .map(|i| {
+                    let lo = self.lo[i] + (c[i] - r) as f64 * self.cell;
+                    let hi = self.lo[i] + (c[i] + r + 1) as f64 * self.cell;
+                    (p[i] - lo).min(hi - p[i])
+                })
+                .fold(f64::INFINITY, f64::min);
+            if best.is_some_and(|(d, _)| d.sqrt() <= margin) || margin >= radius {
                 break;
             }
         }
@@ -304,8 +340,11 @@ fn weighted_quantile(v: &[(f64, f64)], q: f64) -> f64 {
 pub fn compare(job: &Surface, iso: &Surface, bounds: &VolumeBox) -> Comparison {
     let voxel = bounds.spacing.iter().copied().fold(0.0, f64::max);
     let radius = SEARCH_VOXELS * voxel;
-    let lo = bounds.min().map(|v| v - voxel);
-    let (gj, gi) = (Grid::new(job, lo, voxel), Grid::new(iso, lo, voxel));
+    // Cell faces off the whole and half voxels, where a part's flat faces often lie (a point
+    // on a cell face must look into the next cells).
+    let lo = bounds.min().map(|v| v - 1.3183 * voxel);
+    let cell = CELL_VOXELS * voxel;
+    let (gj, gi) = (Grid::new(job, lo, cell), Grid::new(iso, lo, cell));
     let from_job = match_faces(job, &gi, radius);
     let from_iso = match_faces(iso, &gj, radius);
 
