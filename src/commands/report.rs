@@ -83,8 +83,9 @@ pub fn read_truth(flag: &str, path: &Path, dims: Option<[u64; 3]>) -> Result<Tru
     Ok(t)
 }
 
-/// A slice of `vol` with `mesh`'s interfaces (and `marks`) drawn on it.
-#[allow(clippy::too_many_arguments)]
+/// A slice of `vol` with `mesh`'s interfaces (and `marks`) drawn on it. A slice longer than
+/// [`MAX_SLICE`] voxels is drawn from every `k`-th voxel (nearest, no filtering) so the
+/// picture stays a page's; the lines and edge-points keep their full-resolution positions.
 fn slice_image(
     vol: &dyn Volume,
     plane: Plane,
@@ -95,29 +96,67 @@ fn slice_image(
     what: &str,
 ) -> crate::picture::raster::Image {
     let info = vol.info();
-    let ext = plane.extent();
-    let mut values = vec![0f32; ext.len() as usize];
-    vol.read_box(&ext, &mut values);
-    let segments = section(mesh, &Frame::of(info), &plane);
-    let size = plane.size();
+    let [nu, nv] = plane.size();
+    let k = nu.max(nv).div_ceil(MAX_SLICE).max(1);
+    let [au, av] = plane.axes();
+    let mut dims = plane.dims;
+    dims[au] = nu.div_ceil(k);
+    dims[av] = nv.div_ceil(k);
+    let shown = Plane {
+        dims,
+        axis: plane.axis,
+        index: plane.index,
+    };
+    // One row of the plane at a time, every k-th of them.
+    let full = plane.extent();
+    let mut row = vec![0f32; nu as usize];
+    let mut values = Vec::with_capacity((dims[au] * dims[av]) as usize);
+    for v in (0..nv).step_by(k as usize) {
+        let mut e = full;
+        e.min[av] = full.min[av] + v as i64;
+        e.max[av] = e.min[av] + 1;
+        vol.read_box(&e, &mut row);
+        values.extend(row.iter().step_by(k as usize));
+    }
+    let to_shown = |c: f64| (c + 0.5) / k as f64 - 0.5;
+    let mut segments = section(mesh, &Frame::of(info), &plane);
+    for s in &mut segments {
+        s.a = s.a.map(to_shown);
+        s.b = s.b.map(to_shown);
+    }
+    let marks: Vec<Marker> = marks
+        .iter()
+        .map(|m| Marker {
+            pos: m.pos.map(to_shown),
+            ..*m
+        })
+        .collect();
     let caption = format!(
-        "{} = {} (0..{}), {what}",
+        "{} = {} (0..{}){}, {what}",
         AXES[plane.axis],
         plane.index,
-        info.dims[plane.axis] - 1
+        info.dims[plane.axis] - 1,
+        if k > 1 {
+            format!(", every {k}th voxel")
+        } else {
+            String::new()
+        }
     );
     slice::draw(&SliceInput {
-        plane,
+        plane: shown,
         values: &values,
         window,
         names,
-        markers: marks,
+        markers: &marks,
         segments: &segments,
-        scale: report_scale(size),
+        scale: report_scale(shown.size()),
         caption,
     })
     .0
 }
+
+/// The longest side of a report's slice, in voxels drawn.
+pub const MAX_SLICE: u64 = 1024;
 
 /// Makes the report of `inp` and writes it into `dir`.
 pub fn make(dir: &Path, inp: Inputs, driver: &Driver) -> Result<Report> {

@@ -85,8 +85,9 @@ fn opt(v: Option<f64>) -> String {
     v.map_or_else(|| "–".to_string(), num)
 }
 
+/// A percentage, the sign kept with its number (a no-break space).
 fn pct(v: f64) -> String {
-    format!("{:.2} %", 100.0 * v)
+    format!("{:.2}\u{a0}%", 100.0 * v)
 }
 
 fn triple(v: [f64; 3]) -> String {
