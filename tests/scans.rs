@@ -160,8 +160,8 @@ const OPEN: &[Open] = &[
         ..open("steel_in_plastic")
     },
     Open {
-        spurious: Some(0.055),
-        labels: Some(0.94),
+        spurious: Some(0.03),
+        labels: Some(0.965),
         ..open("steel_in_al")
     },
     Open {
