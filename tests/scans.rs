@@ -296,8 +296,23 @@ fn figures_of_named_scans() {
             .iter()
             .map(|p| signed(p.pos.map(f64::from), p.label_plus, p.label_minus))
             .collect();
+        let mut iso_area = 0.0;
         for m in ["edge", "iso"] {
             let mesh = ctmesh::mesh::ply::read_ply(&dir.path().join(format!("{m}.ply"))).unwrap();
+            if m == "iso" {
+                iso_area = mesh
+                    .faces
+                    .iter()
+                    .map(|f| {
+                        let p = f.map(|v| mesh.vertices[v as usize].map(f64::from));
+                        let (u, w) = (
+                            std::array::from_fn::<f64, 3, _>(|k| p[1][k] - p[0][k]),
+                            std::array::from_fn::<f64, 3, _>(|k| p[2][k] - p[0][k]),
+                        );
+                        0.5 * ctmesh::geom::norm(ctmesh::geom::cross(u, w))
+                    })
+                    .sum::<f64>();
+            }
             let faces = mesh.faces.iter().zip(mesh.front.iter().zip(&mesh.back));
             let s = faces
                 .map(|(f, (&a, &b))| {
@@ -316,7 +331,10 @@ fn figures_of_named_scans() {
             }
         }
         eprintln!(
-            "  edge-points: {} with two labels, median distance {:.3}, median signed {:+.3}",
+            "  edge-points: {} kept ({:.2} per unit of ISO50's area {:.0}), {} with two labels, median distance {:.3}, median signed {:+.3}",
+            points.len(),
+            points.len() as f64 / iso_area,
+            iso_area,
             two.len(),
             median(distance),
             median(points_signed)
