@@ -221,8 +221,9 @@ pub struct ExtractArgs {
     #[command(flatten)]
     pub materials: MaterialArgs,
     /// Output mesh: .ply (multi-material), .vtp (VTK XML PolyData for ParaView, the
-    /// materials as cell arrays), .obj (a group per material pair) or .stl (one closed solid
-    /// per material, NAME.stl beside OUT.stl).
+    /// materials as cell arrays), .obj (a group per material pair), .stl (one closed solid
+    /// per material, NAME.stl beside OUT.stl) or .3mf (those solids as one object per
+    /// material in one file).
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: Option<PathBuf>,
     /// Write the PLY as text.

@@ -244,6 +244,8 @@ pub enum MeshFormat {
     Vtp,
     Obj,
     Stl,
+    /// `.3mf`: one object per material, the STL's solids in one package.
+    ThreeMf,
 }
 
 /// Everything `ctmesh extract` needs, checked.
@@ -359,10 +361,11 @@ impl ExtractConfig {
         let output = match &a.output {
             None => None,
             Some(p) => {
-                let f = match output_path("-o/--output", p, &["ply", "vtp", "obj", "stl"])? {
+                let f = match output_path("-o/--output", p, &["ply", "vtp", "obj", "stl", "3mf"])? {
                     "ply" => MeshFormat::Ply,
                     "vtp" => MeshFormat::Vtp,
                     "obj" => MeshFormat::Obj,
+                    "3mf" => MeshFormat::ThreeMf,
                     _ => MeshFormat::Stl,
                 };
                 Some((p.clone(), f))
@@ -484,10 +487,13 @@ impl ExtractConfig {
         })
     }
 
-    /// Whether the output is the per-material solids (STL), which need the box closure
-    /// of the contouring; no other output reads it.
+    /// Whether the output is the per-material solids (STL, 3MF), which need the box
+    /// closure of the contouring; no other output reads it.
     pub fn writes_solids(&self) -> bool {
-        matches!(self.output, Some((_, MeshFormat::Stl)))
+        matches!(
+            self.output,
+            Some((_, MeshFormat::Stl | MeshFormat::ThreeMf))
+        )
     }
 
     /// Every setting that shapes the result, as flag → value, for a job's manifest: a

@@ -2,7 +2,7 @@
 //! folder and renamed into place on [`AtomicFile::commit`] (CONTRACT.md: "No output file is
 //! left half-written"). Dropping an uncommitted file removes the temporary.
 
-use std::io::{self, BufWriter, Write};
+use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 pub struct AtomicFile {
@@ -50,6 +50,13 @@ impl Write for AtomicFile {
     }
     fn flush(&mut self) -> io::Result<()> {
         self.out.flush()
+    }
+}
+
+/// A zip package (3MF) goes back to its local headers once each entry is written.
+impl Seek for AtomicFile {
+    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+        self.out.seek(pos)
     }
 }
 

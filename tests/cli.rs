@@ -336,7 +336,7 @@ fn bad_extract_flags_give_one_line_naming_the_flag() {
         ),
         (
             vec!["-o".into(), out("m.xyz")],
-            "expected a .ply, .vtp, .obj or .stl file",
+            "expected a .ply, .vtp, .obj, .stl or .3mf file",
         ),
         (
             vec!["-o".into(), out("m.obj"), "--colors".into()],

@@ -9,6 +9,7 @@ use crate::mesh::obj::write_obj;
 use crate::mesh::ply::{PlyFormat, PlyWriter};
 use crate::mesh::points::{PointRecord, write_points_from};
 use crate::mesh::stl::write_stl_of;
+use crate::mesh::threemf::write_3mf;
 use crate::mesh::{Beyond, Mesh, MeshError, MeshOut, Solids, VtpWriter};
 use crate::pipeline::Halt;
 use crate::pipeline::extract::{self, EdgeResult};
@@ -135,8 +136,8 @@ fn label_writer(cfg: &ExtractConfig, vol: &dyn Volume) -> Result<Option<NrrdBric
 }
 
 /// Where the mesh goes as it is welded: a PLY or VTP streams straight to its file; OBJ
-/// (grouped by material pair) and STL (one solid per material, the box closure included)
-/// are written from the mesh in memory; with only --labels asked, nowhere.
+/// (grouped by material pair), STL and 3MF (one solid per material, the box closure
+/// included) are written from the mesh in memory; with only --labels asked, nowhere.
 enum MeshOutput {
     Ply(PlyWriter),
     Vtp(Box<VtpWriter>),
@@ -161,7 +162,7 @@ impl MeshOutput {
                 MeshOutput::Vtp(Box::new(VtpWriter::create(path, &names)?))
             }
             Some((_, MeshFormat::Obj)) => MeshOutput::Obj(Mesh::default()),
-            Some((_, MeshFormat::Stl)) => MeshOutput::Stl(Solids::new()),
+            Some((_, MeshFormat::Stl | MeshFormat::ThreeMf)) => MeshOutput::Stl(Solids::new()),
             None => MeshOutput::Nowhere,
         })
     }
@@ -224,6 +225,14 @@ fn finish(
         (MeshOutput::Ply(w), _) => w.commit()?,
         (MeshOutput::Vtp(w), _) => w.commit()?,
         (MeshOutput::Obj(mesh), Some((path, _))) => write_obj(path, &mesh, &names)?,
+        (MeshOutput::Stl(solids), Some((path, MeshFormat::ThreeMf))) => {
+            for name in write_3mf(path, &solids.finish(), &names)? {
+                eprintln!(
+                    "ctmesh: warning: material {name} has no face: {} holds no object for it",
+                    path.display()
+                );
+            }
+        }
         (MeshOutput::Stl(solids), Some((path, _))) => {
             let all: Vec<u8> = (0..names.len() as u8).collect();
             let which = cfg.stl_materials.as_deref().unwrap_or(&all);

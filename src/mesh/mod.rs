@@ -24,6 +24,7 @@ pub mod obj;
 pub mod ply;
 pub mod points;
 pub mod stl;
+pub mod threemf;
 pub mod vtp;
 
 use std::path::PathBuf;
@@ -36,6 +37,7 @@ pub use merge::{
 pub use obj::write_obj;
 pub use ply::{PlyFormat, PlyStream, PlyWriter, read_ply, write_ply, write_ply_to};
 pub use stl::{stl_paths, write_stl, write_stl_of};
+pub use threemf::write_3mf;
 pub use vtp::VtpWriter;
 
 /// A multi-material triangle mesh. `faces[i]` separates `back[i]` (behind its normal) from

@@ -11,14 +11,19 @@
 //! `origin + (i·sx, j·sy, k·sz)` (CONTRACT.md).
 
 pub mod cache;
+pub mod dicom;
 pub mod dtype;
+pub mod folder;
+pub mod images;
 pub mod mapped;
 pub mod metaimage;
 pub mod nrrd;
 pub mod raw;
+pub mod skyscan;
 pub mod tiff;
 pub mod vendor;
 pub mod writer;
+pub mod zarr;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -97,6 +102,13 @@ pub trait Decoder: Send {
     fn decode(&mut self, out: &mut dyn Write) -> Result<(), VolumeError>;
 }
 
+/// A decoder of a chunked format that writes disjoint runs of voxels (x fastest, in the
+/// [`Source`]'s dtype and endianness) at their byte offsets in the volume.
+pub trait BlockDecoder: Send {
+    /// Writes every voxel once; the runs must add up to exactly `info.byte_len()` bytes.
+    fn decode(&mut self, out: &mut cache::BlockWriter) -> Result<(), VolumeError>;
+}
+
 /// Where a reader found the voxels.
 pub enum Payload {
     /// Uncompressed, contiguous from `offset` in `path`.
@@ -110,6 +122,12 @@ pub enum Payload {
         path: PathBuf,
         endian: Endian,
         decoder: Box<dyn Decoder>,
+    },
+    /// To be decoded block by block into a cache file first (a chunked format).
+    Blocks {
+        path: PathBuf,
+        endian: Endian,
+        decoder: Box<dyn BlockDecoder>,
     },
 }
 
@@ -187,23 +205,44 @@ impl VolumeError {
     }
 }
 
-/// The format an input path names, by its extension (or a folder of TIFF slices).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The format an input path names, by its extension, or what a folder holds
+/// ([`folder::classify`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Format {
     Nrrd,
     MetaImage,
     Tiff,
     TiffFolder,
+    /// A folder of PNG, BMP or JPEG slices.
+    ImageFolder(folder::SliceKind),
+    /// One PNG, BMP or JPEG file: a volume of one slice.
+    Image,
     Raw,
     Vgi,
     Pcr,
     Xtekct,
+    /// A Bruker SkyScan reconstruction: its log.
+    SkyScan(PathBuf),
+    /// One DICOM file (multi-frame, or one slice).
+    Dicom,
+    /// A folder of DICOM files, one series.
+    DicomFolder(Vec<PathBuf>),
+    /// A Zarr array or OME-Zarr group (a folder).
+    Zarr,
 }
 
 impl Format {
     pub fn of(path: &Path) -> Result<Format, VolumeError> {
         if path.is_dir() {
-            return Ok(Format::TiffFolder);
+            return Ok(match folder::classify(path)? {
+                folder::FolderKind::Zarr => Format::Zarr,
+                folder::FolderKind::SkyScan { log } => Format::SkyScan(log),
+                folder::FolderKind::Dicom { files } => Format::DicomFolder(files),
+                folder::FolderKind::Slices {
+                    kind: folder::SliceKind::Tiff,
+                } => Format::TiffFolder,
+                folder::FolderKind::Slices { kind } => Format::ImageFolder(kind),
+            });
         }
         let ext = path
             .extension()
@@ -218,12 +257,17 @@ impl Format {
             "vgi" => Format::Vgi,
             "pcr" => Format::Pcr,
             "xtekct" => Format::Xtekct,
+            "png" | "bmp" | "jpg" | "jpeg" => Format::Image,
+            "log" => Format::SkyScan(path.to_path_buf()),
+            "dcm" | "dicom" => Format::Dicom,
+            _ if folder::has_dicm(path) => Format::Dicom,
             _ => {
                 return Err(VolumeError::format(
                     path,
                     format!(
                         "unknown volume format '.{ext}': expected .nrrd, .nhdr, .mha, .mhd, .tif, .tiff, \
-                         a folder of TIFF slices, .raw, .vol, .vgi, .pcr or .xtekct"
+                         .raw, .vol, .vgi, .pcr, .xtekct, .dcm, a SkyScan .log, or a folder (of TIFF, \
+                         PNG, BMP, JPEG or DICOM slices, a SkyScan reconstruction, a Zarr array)"
                     ),
                 ));
             }
@@ -248,6 +292,15 @@ pub fn read_source(path: &Path, opts: &OpenOptions) -> Result<Source, VolumeErro
         Format::Vgi => vendor::read_vgi(path)?,
         Format::Pcr => vendor::read_pcr(path)?,
         Format::Xtekct => vendor::read_xtekct(path)?,
+        Format::ImageFolder(kind) => images::read_folder(path, kind)?,
+        Format::Image => {
+            let dir = path.parent().unwrap_or(Path::new("."));
+            images::read_slice_files(dir, vec![path.to_path_buf()])?
+        }
+        Format::SkyScan(log) => skyscan::read(&log)?,
+        Format::Dicom => dicom::read_file(path)?,
+        Format::DicomFolder(files) => dicom::read_folder(path, &files)?,
+        Format::Zarr => zarr::read(path)?,
     };
     validate_info(path, &source.info)?;
     Ok(source)
@@ -269,6 +322,19 @@ pub fn open(path: &Path, opts: &OpenOptions) -> Result<MappedVolume, VolumeError
             mut decoder,
         } => {
             let file = cache::decode_to_cache(
+                &data,
+                &source.info,
+                decoder.as_mut(),
+                opts.cache_dir.as_deref(),
+            )?;
+            MappedVolume::from_cache(file, &data, endian, source.info)
+        }
+        Payload::Blocks {
+            path: data,
+            endian,
+            mut decoder,
+        } => {
+            let file = cache::decode_blocks_to_cache(
                 &data,
                 &source.info,
                 decoder.as_mut(),

@@ -31,7 +31,6 @@
 //!   following the first, which is then memory-mapped directly ([`Payload::Mapped`]);
 //! - `channels=` or `frames=` above 1 → refused (the pages would not all be z slices).
 
-use std::cmp::Ordering;
 use std::collections::HashMap;
 use std::ffi::OsStr;
 use std::fs::File;
@@ -43,6 +42,7 @@ use tiff::decoder::{Decoder as TiffReader, DecodingResult, DecodingSampleType, L
 use tiff::tags::{ByteOrder, Tag};
 use tiff::{ColorType, TiffError};
 
+use super::folder::{SliceKind, file_name, list_files};
 use super::{DType, Decoder, Endian, Payload, Source, VolumeError, VolumeInfo};
 
 type Reader = TiffReader<BufReader<File>>;
@@ -144,7 +144,12 @@ pub fn read_multipage(path: &Path) -> Result<Source, VolumeError> {
 
 /// Parses a folder of 2D TIFF slices, checking each slice's first directory.
 pub fn read_folder(dir: &Path) -> Result<Source, VolumeError> {
-    let slices = list_slices(dir)?;
+    read_slice_files(dir, list_slices(dir)?)
+}
+
+/// Parses the 2D TIFF slices `slices` of `dir`, in that order (a folder's, or the ones a
+/// SkyScan log names), checking each slice's first directory.
+pub fn read_slice_files(dir: &Path, slices: Vec<PathBuf>) -> Result<Source, VolumeError> {
     let Some(first_path) = slices.first() else {
         return Err(VolumeError::format(
             dir,
@@ -508,42 +513,16 @@ fn rational(v: Value) -> Option<f64> {
 
 /// Every regular `*.tif`/`*.tiff` file of `dir` (not hidden), in natural order.
 fn list_slices(dir: &Path) -> Result<Vec<PathBuf>, VolumeError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| VolumeError::io(dir, e))?;
-    let mut slices = Vec::new();
-    for entry in entries {
-        let path = entry.map_err(|e| VolumeError::io(dir, e))?.path();
-        let name = path.file_name().unwrap_or_default();
-        let hidden = name.as_encoded_bytes().first() == Some(&b'.');
-        if !hidden && is_tiff_name(name) && path.is_file() {
-            slices.push(path);
-        }
-    }
-    slices.sort_by(|a, b| natural_cmp(a.file_name(), b.file_name()));
-    Ok(slices)
+    list_files(dir, is_tiff_name)
 }
 
 fn is_tiff_name(name: &OsStr) -> bool {
-    Path::new(name)
-        .extension()
-        .and_then(OsStr::to_str)
-        .is_some_and(|e| e.eq_ignore_ascii_case("tif") || e.eq_ignore_ascii_case("tiff"))
-}
-
-/// Natural order of file names (digit runs compare as numbers), ties broken bytewise so the
-/// order is total and does not depend on the directory listing.
-fn natural_cmp(a: Option<&OsStr>, b: Option<&OsStr>) -> Ordering {
-    let (a, b) = (a.unwrap_or_default(), b.unwrap_or_default());
-    alphanumeric_sort::compare_os_str(a, b).then_with(|| a.cmp(b))
-}
-
-fn file_name(path: &Path) -> String {
-    path.file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| path.display().to_string())
+    SliceKind::of_name(name) == Some(SliceKind::Tiff)
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::folder::natural_cmp;
     use super::*;
 
     fn sorted(names: &[&str]) -> Vec<String> {

@@ -307,12 +307,12 @@ fn mapped(info: VolumeInfo, data: PathBuf, offset: u64, endian: Endian) -> Sourc
 /// lines (VGStudio) that only group sections, `;`/`#` comments. Section and key names
 /// compare without case; the first occurrence wins.
 #[derive(Debug, Default)]
-struct Ini {
+pub(super) struct Ini {
     entries: Vec<(String, String, String)>,
 }
 
 impl Ini {
-    fn parse(text: &str) -> Ini {
+    pub(super) fn parse(text: &str) -> Ini {
         let mut ini = Ini::default();
         let mut section = String::new();
         for line in text.lines() {
@@ -336,7 +336,7 @@ impl Ini {
         ini
     }
 
-    fn get(&self, section: &str, key: &str) -> Option<&str> {
+    pub(super) fn get(&self, section: &str, key: &str) -> Option<&str> {
         self.entries
             .iter()
             .find(|(s, k, _)| s.eq_ignore_ascii_case(section) && k.eq_ignore_ascii_case(key))
@@ -351,7 +351,12 @@ impl Ini {
             .map(|(s, _, v)| (s.as_str(), v.as_str()))
     }
 
-    fn require(&self, path: &Path, section: &str, key: &str) -> Result<&str, VolumeError> {
+    pub(super) fn require(
+        &self,
+        path: &Path,
+        section: &str,
+        key: &str,
+    ) -> Result<&str, VolumeError> {
         self.get(section, key).ok_or_else(|| {
             VolumeError::field(
                 path,
@@ -362,7 +367,7 @@ impl Ini {
     }
 }
 
-fn read_header(path: &Path) -> Result<String, VolumeError> {
+pub(super) fn read_header(path: &Path) -> Result<String, VolumeError> {
     let len = std::fs::metadata(path)
         .map_err(|e| VolumeError::io(path, e))?
         .len();
@@ -387,7 +392,7 @@ fn parse_floats(s: &str) -> Option<Vec<f64>> {
         .collect()
 }
 
-fn parse_u64(path: &Path, field: &str, s: &str) -> Result<u64, VolumeError> {
+pub(super) fn parse_u64(path: &Path, field: &str, s: &str) -> Result<u64, VolumeError> {
     match s.trim().parse::<u64>() {
         Ok(v) if v > 0 => Ok(v),
         _ => Err(VolumeError::field(
@@ -398,7 +403,7 @@ fn parse_u64(path: &Path, field: &str, s: &str) -> Result<u64, VolumeError> {
     }
 }
 
-fn parse_u64_or_zero(path: &Path, field: &str, s: &str) -> Result<u64, VolumeError> {
+pub(super) fn parse_u64_or_zero(path: &Path, field: &str, s: &str) -> Result<u64, VolumeError> {
     s.trim().parse::<u64>().map_err(|_| {
         VolumeError::field(
             path,
@@ -408,7 +413,7 @@ fn parse_u64_or_zero(path: &Path, field: &str, s: &str) -> Result<u64, VolumeErr
     })
 }
 
-fn parse_positive(path: &Path, field: &str, s: &str) -> Result<f64, VolumeError> {
+pub(super) fn parse_positive(path: &Path, field: &str, s: &str) -> Result<f64, VolumeError> {
     match s.trim().parse::<f64>() {
         Ok(v) if positive(v) => Ok(v),
         _ => Err(VolumeError::field(
