@@ -28,7 +28,7 @@ use std::path::Path;
 use zip::ZipWriter;
 use zip::write::SimpleFileOptions;
 
-use super::{Mesh, MeshError, check_named, check_names};
+use super::{Mesh, MeshError, OUTSIDE, check_names};
 use crate::fsutil::AtomicFile;
 use crate::picture::palette::material_colour;
 
@@ -52,7 +52,21 @@ pub const MODEL_PART: &str = "3D/3dmodel.model";
 /// package at `path`; returns the names of the materials left out for having no face.
 pub fn write_3mf(path: &Path, mesh: &Mesh, names: &[String]) -> Result<Vec<String>, MeshError> {
     check_names(path, names)?;
-    check_named(path, mesh, names)?;
+    if let Some(m) = mesh
+        .front
+        .iter()
+        .chain(&mesh.back)
+        .copied()
+        .filter(|&m| m != OUTSIDE)
+        .max()
+        && m as usize >= names.len()
+    {
+        return Err(MeshError::UnnamedMaterial {
+            path: path.to_path_buf(),
+            material: m,
+            given: names.len(),
+        });
+    }
     let io = MeshError::io(path);
     let mut file = AtomicFile::create(path).map_err(MeshError::io(path))?;
     let empty = write_package(&mut file, mesh, names).map_err(io)?;

@@ -245,14 +245,27 @@ fn read_series(source: &Path, files: &[PathBuf]) -> Result<Source, VolumeError> 
         ));
     };
     let names: Vec<String> = infos.iter().map(|i| file_name(&i.path)).collect();
-    let (planes, dz) =
-        order_planes(planes, f.pixel_spacing, f.spacing_between).map_err(|(file, message)| {
+    let multi: Vec<bool> = infos
+        .iter()
+        .enumerate()
+        .map(|(n, _)| planes.iter().filter(|p| p.file == n).count() > 1)
+        .collect();
+    let label = |p: &Plane| {
+        if multi[p.file] {
+            format!("{} frame {}", names[p.file], p.frame)
+        } else {
+            names[p.file].clone()
+        }
+    };
+    let (planes, dz) = order_planes(planes, f.pixel_spacing, f.spacing_between, label).map_err(
+        |(file, message)| {
             VolumeError::field(
                 &infos[file].path,
                 "Image Position (Patient) (0020,0032)",
-                message.replace("{file}", &names[file]),
+                message,
             )
-        })?;
+        },
+    )?;
     let dtype = cache_type(&f.layout, &planes);
     let origin = planes[0].position;
     let info = VolumeInfo {
@@ -712,11 +725,12 @@ fn check_same_orientation(
 }
 
 /// Orders the planes along the normal (+z) and finds their step. An error names the file
-/// index and a message with `{file}` standing for its name.
+/// index of the plane at fault and says what is wrong, naming planes by `label`.
 fn order_planes(
     mut planes: Vec<Plane>,
     pixel_spacing: [f64; 2],
     spacing_between: Option<f64>,
+    label: impl Fn(&Plane) -> String,
 ) -> Result<(Vec<Plane>, f64), (usize, String)> {
     // The normal of the identity orientation is +z: the projection is the z coordinate.
     planes.sort_by(|a, b| a.position[2].total_cmp(&b.position[2]));
@@ -727,9 +741,14 @@ fn order_planes(
             return Err((
                 p.file,
                 format!(
-                    "{{file}} frame {} is at x, y = {}, {} but the first slice at {}, {}: a \
-                     sheared (gantry-tilted) series is refused; resample it first",
-                    p.frame, p.position[0], p.position[1], p0[0], p0[1]
+                    "{} is at x, y = {}, {} but {} at {}, {}: a sheared (gantry-tilted) \
+                     series is refused; resample it first",
+                    label(p),
+                    p.position[0],
+                    p.position[1],
+                    label(&planes[0]),
+                    p0[0],
+                    p0[1]
                 ),
             ));
         }
@@ -737,32 +756,49 @@ fn order_planes(
     if planes.len() == 1 {
         return Ok((planes, spacing_between.unwrap_or(1.0)));
     }
-    let n = planes.len();
-    let dz = (planes[n - 1].position[2] - p0[2]) / (n - 1) as f64;
-    for w in planes.windows(2) {
-        let step = w[1].position[2] - w[0].position[2];
-        if step <= dz * POSITION_TOL || dz <= 0.0 {
+    let steps: Vec<f64> = planes
+        .windows(2)
+        .map(|w| w[1].position[2] - w[0].position[2])
+        .collect();
+    // The median step is the series' own: a missing slice is one step twice as long, found
+    // against it whichever step it is.
+    let mut sorted = steps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    for (w, &step) in planes.windows(2).zip(&steps) {
+        let (a, b) = (&w[0], &w[1]);
+        if step <= median.abs() * POSITION_TOL || median <= 0.0 {
             return Err((
-                w[1].file,
+                b.file,
                 format!(
-                    "{{file}} frame {} is at z = {}, the same position as another slice (frame {} \
-                     of file {}): two slices at one position",
-                    w[1].frame, w[1].position[2], w[0].frame, w[0].file
+                    "{} and {} are both at z = {}: two slices at one position",
+                    label(a),
+                    label(b),
+                    b.position[2]
                 ),
             ));
         }
-        if (step - dz).abs() > dz * POSITION_TOL {
+        if (step - median).abs() > median * POSITION_TOL {
             return Err((
-                w[1].file,
+                b.file,
                 format!(
-                    "uneven slice spacing: {{file}} frame {} at z = {} is {step} mm after the \
-                     slice before it (z = {}), the series' mean step is {dz} mm (a missing \
-                     slice?)",
-                    w[1].frame, w[1].position[2], w[0].position[2]
+                    "uneven slice spacing: {} at z = {} is {step} mm after {} at z = {}, the \
+                     other slices {median} mm apart{}",
+                    label(b),
+                    b.position[2],
+                    label(a),
+                    a.position[2],
+                    if step > median {
+                        " (a missing slice?)"
+                    } else {
+                        ""
+                    }
                 ),
             ));
         }
     }
+    let n = planes.len();
+    let dz = (planes[n - 1].position[2] - p0[2]) / (n - 1) as f64;
     Ok((planes, dz))
 }
 
@@ -991,6 +1027,10 @@ fn convert(
 mod tests {
     use super::*;
 
+    fn name(p: &Plane) -> String {
+        format!("IM{}", p.file)
+    }
+
     fn plane(file: usize, z: f64) -> Plane {
         Plane {
             file,
@@ -1004,7 +1044,7 @@ mod tests {
     #[test]
     fn planes_are_ordered_along_the_normal_whatever_their_file_order() {
         let planes = vec![plane(0, 3.0), plane(1, 1.0), plane(2, 2.0), plane(3, 0.0)];
-        let (p, dz) = order_planes(planes, [0.5, 0.5], None).unwrap();
+        let (p, dz) = order_planes(planes, [0.5, 0.5], None, name).unwrap();
         assert_eq!(p.iter().map(|p| p.file).collect::<Vec<_>>(), [3, 1, 2, 0]);
         assert_eq!(dz, 1.0);
     }
@@ -1012,15 +1052,15 @@ mod tests {
     #[test]
     fn a_gap_a_duplicate_and_a_shear_are_refused_naming_the_file() {
         let gap = vec![plane(0, 0.0), plane(1, 1.0), plane(2, 3.0), plane(3, 4.0)];
-        let (file, m) = order_planes(gap, [0.5, 0.5], None).unwrap_err();
+        let (file, m) = order_planes(gap, [0.5, 0.5], None, name).unwrap_err();
         assert_eq!(file, 2);
         assert!(m.contains("uneven") && m.contains("missing slice"), "{m}");
         let dup = vec![plane(0, 0.0), plane(1, 1.0), plane(2, 1.0)];
-        let (_, m) = order_planes(dup, [0.5, 0.5], None).unwrap_err();
-        assert!(m.contains("same position"), "{m}");
+        let (_, m) = order_planes(dup, [0.5, 0.5], None, name).unwrap_err();
+        assert!(m.contains("two slices at one position"), "{m}");
         let mut sheared = vec![plane(0, 0.0), plane(1, 1.0)];
         sheared[1].position[1] += 0.3;
-        let (file, m) = order_planes(sheared, [0.5, 0.5], None).unwrap_err();
+        let (file, m) = order_planes(sheared, [0.5, 0.5], None, name).unwrap_err();
         assert_eq!(file, 1);
         assert!(m.contains("sheared"), "{m}");
     }
@@ -1028,13 +1068,15 @@ mod tests {
     #[test]
     fn one_slice_takes_spacing_between_slices_or_one() {
         assert_eq!(
-            order_planes(vec![plane(0, 4.0)], [1.0; 2], Some(2.5))
+            order_planes(vec![plane(0, 4.0)], [1.0; 2], Some(2.5), name)
                 .unwrap()
                 .1,
             2.5
         );
         assert_eq!(
-            order_planes(vec![plane(0, 4.0)], [1.0; 2], None).unwrap().1,
+            order_planes(vec![plane(0, 4.0)], [1.0; 2], None, name)
+                .unwrap()
+                .1,
             1.0
         );
     }

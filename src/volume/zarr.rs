@@ -19,7 +19,7 @@
 //! - `data_type` / `dtype`: uint8, int8, uint16, int16, uint32, int32, float32, float64 in
 //!   either byte order; any other (bool, 64-bit integers, float16, complex, strings) is
 //!   refused naming it. `fill_value` for unstored chunks. Every codec / compressor zarrs
-//!   is built with here: bytes, transpose, gzip/zlib, zstd, blosc, crc32c, sharding.
+//!   is built with here: bytes, transpose, gzip, zlib, zstd, blosc, crc32c, sharding.
 //! - `dimension_names` (v3) or `_ARRAY_DIMENSIONS` (v2, xarray's): when given, the last
 //!   three must be z, y, x (any case); anything else is refused, not silently reordered.
 //! - OME-Zarr `multiscales[0]`: `datasets[0].path` is the array read (level 0, full
@@ -69,13 +69,12 @@ pub fn read(dir: &Path) -> Result<Source, VolumeError> {
     } else {
         ("/".to_string(), None)
     };
-    let array = Array::open(store, &array_path).map_err(|e| {
-        VolumeError::format(
-            &dir.join(array_path.trim_start_matches('/')),
-            format!("not a readable Zarr array: {e}"),
-        )
-    })?;
-    let at = dir.join(array_path.trim_start_matches('/'));
+    let at = match array_path.trim_start_matches('/') {
+        "" => dir.to_path_buf(),
+        sub => dir.join(sub),
+    };
+    let array = Array::open(store, &array_path)
+        .map_err(|e| VolumeError::format(&at, format!("not a readable Zarr array: {e}")))?;
     let shape = array.shape().to_vec();
     if shape.len() < 3 {
         return Err(VolumeError::field(
