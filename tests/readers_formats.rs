@@ -410,7 +410,10 @@ fn extract_meshes_the_block_where_each_format_places_it() {
         let voxel: f64 = c.spacing.iter().product();
         let want = 6.0 * 4.0 * 4.0 * voxel;
         let (got, centre) = volume_and_centroid(&mesh, 1);
-        eprintln!("{}: steel volume {got:.5} (block {want:.5}), centroid {centre:?}", c.rel);
+        eprintln!(
+            "{}: steel volume {got:.5} (block {want:.5}), centroid {centre:?}",
+            c.rel
+        );
         // The method rounds and shifts the faces of so small a block (4 voxels thick) by a
         // fraction of a voxel: the volume says the spacing is right (a wrong unit or step is
         // off by 2× or more), the centroid says the origin and the order of the slices are.
