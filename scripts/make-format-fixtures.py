@@ -13,9 +13,12 @@ plus a base value per fixture (below; the Rust tests repeat each formula). Run f
 repository root (pip install numpy pydicom pillow zarr):
 
     python3 scripts/make-format-fixtures.py
+
+Rerunning gives the same bytes except in the gzip chunks of the v3 arrays, whose gzip headers
+carry the time they were written (the values are the same).
 """
 
-import json
+import io
 import shutil
 from pathlib import Path
 
@@ -30,6 +33,7 @@ from pydicom.uid import (
     ExplicitVRLittleEndian,
     ImplicitVRLittleEndian,
     JPEG2000Lossless,
+    JPEGBaseline8Bit,
     RLELossless,
     generate_uid,
 )
@@ -100,7 +104,7 @@ def slice_file(path, plane, z, ts=ImplicitVRLittleEndian, n=0, **kw):
     for k, v in kw.items():
         setattr(ds, k, v)
     if ts == RLELossless:
-        ds.compress(RLELossless, plane)
+        ds.compress(RLELossless, plane, generate_instance_uid=False)
     else:
         ds.PixelData = plane.tobytes()
     ds.save_as(path, enforce_file_format=True)
@@ -185,8 +189,26 @@ def dicom():
     ds.PixelSpacing = [0.75, 0.75]
     ds.SpacingBetweenSlices = 1.5
     u8 = block(200).astype(np.uint8)
-    ds.compress(RLELossless, u8)
+    ds.compress(RLELossless, u8, generate_instance_uid=False)
     ds.save_as(d / "rle_multiframe.dcm", enforce_file_format=True)
+
+    # A multi-frame JPEG baseline file (8-bit grey, one JPEG per frame written by Pillow and
+    # encapsulated by pydicom), lossy: within a few grey levels.
+    ds = dataset(JPEGBaseline8Bit, CT_IMAGE, NY, NX, 8)
+    ds.NumberOfFrames = NZ
+    ds.ImagePositionPatient = [0.0, 0.0, 0.0]
+    ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+    ds.PixelSpacing = [1.0, 1.0]
+    ds.SpacingBetweenSlices = 1.0
+    frames = []
+    for k in range(NZ):
+        buf = io.BytesIO()
+        Image.fromarray((block(200)[k] + 20).astype(np.uint8)).save(
+            buf, format="JPEG", quality=100, subsampling=0)
+        frames.append(buf.getvalue())
+    ds.PixelData = pydicom.encaps.encapsulate(frames)
+    ds["PixelData"].VR = "OB"
+    ds.save_as(d / "jpeg_multiframe.dcm", enforce_file_format=True)
 
     # Bad series.
     plane = (v[0] + 1024).astype(np.uint16)
@@ -276,6 +298,14 @@ def slices():
     Image.fromarray(np.zeros((4, 4), np.uint8)).save(s / "sample_rec_spr.bmp")
     (s / "sample_rec.log").write_text(skyscan_log(
         prefix="sample_rec", first=40, last=49, step=1, digits=8, kind="BMP", pixel=12.5))
+    # 16-bit TIFF (Pillow), no Result File Type: the format found.
+    s = sky / "tif16"
+    fresh(s)
+    for k in range(NZ):
+        Image.fromarray(u16[k].astype(np.uint16)).save(s / f"scan_rec{k:04d}.tif")
+    log = skyscan_log(prefix="scan_rec", first=0, last=NZ - 1, step=1, digits=4, kind="TIF",
+                      pixel=7.5)
+    (s / "scan_rec.log").write_text(log.replace("Result File Type=TIF\r\n", ""))
     # 16-bit PNG, every second section (z spacing 2 pixels), no index length in the log.
     s = sky / "png16"
     fresh(s)

@@ -143,6 +143,19 @@ fn an_rle_multiframe_file_without_positions_steps_by_spacing_between_slices() {
 }
 
 #[test]
+fn a_jpeg_baseline_multiframe_file_decodes_frame_by_frame() {
+    // Pillow's JPEGs (quality 100) of block(200) + 20, encapsulated one per frame: lossy.
+    check(
+        "dicom/jpeg_multiframe.dcm",
+        &Want {
+            tol: 4.0,
+            ..want(DType::U8, [1.0; 3], [0.0; 3])
+        },
+        |i, j, k| block(200.0)(i, j, k) + 20.0,
+    );
+}
+
+#[test]
 fn the_dicom_decoder_writes_one_slice_at_a_time() {
     struct Chunks(Vec<usize>);
     impl std::io::Write for Chunks {
@@ -188,12 +201,30 @@ fn png_bmp_and_jpeg_slice_folders_read_in_natural_order() {
 }
 
 #[test]
+fn one_png_is_a_volume_of_one_slice() {
+    let vol = volume::open(&data("slices/png16/img_3.png"), &OpenOptions::default()).unwrap();
+    assert_eq!(vol.info().dims, [12, 10, 1]);
+    let ext = Extent::from_dims([12, 10, 1]);
+    let mut out = vec![0f32; 120];
+    vol.read_box(&ext, &mut out);
+    for (p, got) in ext.points().zip(&out) {
+        assert_eq!(*got as f64, block(30000.0)(p[0], p[1], 2) + 1000.0, "{p:?}");
+    }
+}
+
+#[test]
 fn skyscan_logs_give_the_pixel_size_in_mm_the_section_range_and_the_step() {
     let u8s = |i, j, k| block(180.0)(i, j, k) + 20.0;
     // Pixel Size 12.5 um, sections 40 … 49: origin z 40 · 0.0125 mm.
     let w = want(DType::U8, [0.0125; 3], [0.0, 0.0, 0.5]);
     check("skyscan/bmp", &w, u8s);
     check("skyscan/bmp/sample_rec.log", &w, u8s);
+    // TIFF slices, the format found (the log names none), 7.5 um.
+    check(
+        "skyscan/tif16",
+        &want(DType::U16, [0.0075; 3], [0.0; 3]),
+        |i, j, k| block(30000.0)(i, j, k) + 1000.0,
+    );
     // 4 um, every second section from 100: z spacing 8 um, origin z 0.4 mm.
     check(
         "skyscan/png16",
@@ -285,6 +316,14 @@ const CASES: &[Case] = &[
         spacing: [0.75, 0.75, 1.5],
         origin: [0.0, 0.0, -4.0],
         range: (0.0, 210.0),
+    },
+    Case {
+        rel: "dicom/jpeg_multiframe.dcm",
+        air: 25.0,
+        block: 225.0,
+        spacing: [1.0; 3],
+        origin: [0.0; 3],
+        range: (f64::NAN, f64::NAN),
     },
     Case {
         rel: "slices/png16",

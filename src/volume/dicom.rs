@@ -55,8 +55,8 @@
 //! Memory: a native multi-frame file is never read whole — its Pixel Data is found once by
 //! `dicom-parser`'s lazy reader and each frame is read from its offset. A file of one slice
 //! is read whole (one slice). An encapsulated (compressed) multi-frame file is held in
-//! memory compressed while its frames are decoded one at a time: the dicom-rs decoders
-//! read from an in-memory object.
+//! memory compressed while its frames are decoded one at a time, and a deflated one
+//! inflated: the dicom-rs decoders read from an in-memory object.
 
 use std::fs::File;
 use std::io::{BufReader, Read, Seek, SeekFrom, Write};
@@ -917,12 +917,18 @@ impl Decoder for DicomDecoder {
         let mut samples = Vec::new();
         // The last object read whole, for the frames of one file decoded in turn.
         let mut held: Option<(usize, DefaultDicomObject)> = None;
+        // The native multi-frame file last read from.
+        let mut open: Option<(usize, File)> = None;
         for plane in &self.planes {
             let file = &self.files[plane.file];
             let path = &file.path;
             let big_endian = match &file.frames {
                 Frames::Native { offset, big_endian } => {
-                    let mut f = File::open(path).map_err(|e| VolumeError::io(path, e))?;
+                    if open.as_ref().is_none_or(|(n, _)| *n != plane.file) {
+                        let f = File::open(path).map_err(|e| VolumeError::io(path, e))?;
+                        open = Some((plane.file, f));
+                    }
+                    let (_, f) = open.as_mut().expect("just opened");
                     f.seek(SeekFrom::Start(
                         offset + plane.frame as u64 * frame_bytes as u64,
                     ))
