@@ -34,6 +34,7 @@ from pydicom.uid import (
     ImplicitVRLittleEndian,
     JPEG2000Lossless,
     JPEGBaseline8Bit,
+    JPEGLSLossless,
     RLELossless,
     generate_uid,
 )
@@ -210,6 +211,22 @@ def dicom():
     ds["PixelData"].VR = "OB"
     ds.save_as(d / "jpeg_multiframe.dcm", enforce_file_format=True)
 
+    # A JPEG 2000 Lossless series of u16 (Pillow's OpenJPEG codestreams, encapsulated by
+    # pydicom): exact.
+    s = d / "j2k_series"
+    fresh(s)
+    for k in range(NZ):
+        ds = dataset(JPEG2000Lossless, CT_IMAGE, NY, NX, 16, n=k)
+        ds.InstanceNumber = k + 1
+        ds.ImagePositionPatient = [0.0, 0.0, 2.0 * k]
+        ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+        ds.PixelSpacing = [0.5, 0.5]
+        buf = io.BytesIO()
+        Image.fromarray((v[k] + 1000).astype(np.uint16)).save(buf, format="JPEG2000", no_jp2=True)
+        ds.PixelData = pydicom.encaps.encapsulate([buf.getvalue()])
+        ds["PixelData"].VR = "OB"
+        ds.save_as(s / f"slice{k}.dcm", enforce_file_format=True)
+
     # Bad series.
     plane = (v[0] + 1024).astype(np.uint16)
     s = d / "bad_missing_slice"
@@ -232,14 +249,14 @@ def dicom():
     for n in range(3):
         slice_file(s / f"IM{n}.dcm", plane, float(n), n=n,
                    series=SERIES if n != 1 else "1.2.826.0.1.3680043.8.498.9")
-    # A transfer syntax ctmesh does not decode (JPEG 2000), with an encapsulated fragment.
-    ds = dataset(JPEG2000Lossless, CT_IMAGE, NY, NX, 16)
+    # A transfer syntax ctmesh does not decode (JPEG-LS), with an encapsulated fragment.
+    ds = dataset(JPEGLSLossless, CT_IMAGE, NY, NX, 16)
     ds.ImagePositionPatient = [0.0, 0.0, 0.0]
     ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
     ds.PixelSpacing = [1.0, 1.0]
-    ds.PixelData = pydicom.encaps.encapsulate([b"\xff\x4f\xff\x51" + bytes(12)])
+    ds.PixelData = pydicom.encaps.encapsulate([b"\xff\xd8\xff\xf7" + bytes(12)])
     ds["PixelData"].VR = "OB"
-    ds.save_as(d / "bad_jpeg2000.dcm", enforce_file_format=True)
+    ds.save_as(d / "bad_jpegls.dcm", enforce_file_format=True)
 
 
 # ---------------------------------------------------------------------------------------

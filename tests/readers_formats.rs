@@ -156,6 +156,16 @@ fn a_jpeg_baseline_multiframe_file_decodes_frame_by_frame() {
 }
 
 #[test]
+fn a_jpeg_2000_lossless_series_decodes_exactly() {
+    // OpenJPEG's codestreams (through Pillow) of block + 1000, decoded by the Rust port.
+    check(
+        "dicom/j2k_series",
+        &want(DType::U16, [0.5, 0.5, 2.0], [0.0; 3]),
+        |i, j, k| block(2000.0)(i, j, k) + 1000.0,
+    );
+}
+
+#[test]
 fn the_dicom_decoder_writes_one_slice_at_a_time() {
     struct Chunks(Vec<usize>);
     impl std::io::Write for Chunks {
@@ -324,6 +334,14 @@ const CASES: &[Case] = &[
         spacing: [1.0; 3],
         origin: [0.0; 3],
         range: (f64::NAN, f64::NAN),
+    },
+    Case {
+        rel: "dicom/j2k_series",
+        air: 1005.0,
+        block: 3005.0,
+        spacing: [0.5, 0.5, 2.0],
+        origin: [0.0; 3],
+        range: (1000.0, 3010.0),
     },
     Case {
         rel: "slices/png16",
@@ -694,12 +712,12 @@ fn bad_inputs_of_the_new_formats_fail_with_one_line_naming_the_file_and_the_fiel
             ],
         ),
         (
-            "dicom/bad_jpeg2000.dcm",
+            "dicom/bad_jpegls.dcm",
             &[
-                "bad_jpeg2000.dcm",
+                "bad_jpegls.dcm",
                 "Transfer Syntax UID (0002,0010)",
-                "JPEG 2000",
-                "1.2.840.10008.1.2.4.90",
+                "JPEG-LS",
+                "1.2.840.10008.1.2.4.80",
             ],
         ),
         (

@@ -9,9 +9,11 @@
 //! dictionary); the module each field comes from is PS3.3's:
 //! - **Transfer Syntax UID (0002,0010)**: native (Implicit VR Little Endian, Explicit VR
 //!   Little and Big Endian), Deflated Explicit VR Little Endian, and the encapsulated
-//!   syntaxes dicom-rs decodes in pure Rust: RLE Lossless and JPEG (baseline, extended and
-//!   lossless, `jpeg-decoder`). Any other (JPEG-LS, JPEG 2000, HTJ2K, JPEG XL, MPEG, …) is
-//!   refused with its name before any pixel is read.
+//!   syntaxes dicom-rs decodes in pure Rust: RLE Lossless, JPEG (baseline; extended and
+//!   lossless as far as `jpeg-decoder` decodes them — a frame it cannot is an error naming
+//!   the file and frame), JPEG 2000 and High-Throughput JPEG 2000 (`openjp2`, the Rust port
+//!   of OpenJPEG). Any other (JPEG-LS, JPEG XL, MPEG, …) is refused with its name before any
+//!   pixel is read: their decoders are C++ libraries (CharLS) or not built here.
 //! - **Rows (0028,0010), Columns (0028,0011)** → x size Columns, y size Rows, equal in every
 //!   file. **Number of Frames (0028,0008)** (Multi-frame module; 1 when absent).
 //! - **Samples per Pixel (0028,0002)** = 1 and **Photometric Interpretation (0028,0004)**
@@ -320,8 +322,8 @@ fn read_header(path: &Path, n: usize) -> Result<Header, VolumeError> {
             "Transfer Syntax UID (0002,0010)",
             format!(
                 "{} ({ts_uid}) is not decoded by ctmesh (it reads native, deflated, RLE \
-                 Lossless and JPEG baseline/extended/lossless DICOM): convert the series, \
-                 e.g. with `gdcmconv --raw` or `dcmdjpeg`",
+                 Lossless, JPEG and JPEG 2000 DICOM): convert the series, e.g. with \
+                 `gdcmconv --raw`",
                 ts.name()
             ),
         ));

@@ -8,7 +8,8 @@
 //! 2. A `*.log` file whose text has a `[Reconstruction]` section (what NRecon writes beside
 //!    its `*_rec*` slices): SkyScan.
 //! 3. Any `*.dcm`/`*.dicom` file, or — with no slice image in the folder — any file whose
-//!    bytes 128..132 are `DICM` (DICOM files often have no extension): a DICOM series.
+//!    bytes 128..132 are `DICM` (DICOM files often have no extension; a `DICOMDIR` index is
+//!    not a slice): a DICOM series.
 //! 4. Slice images of exactly one format (extension in any case; `*.jpg` and `*.jpeg` are
 //!    one format, as are `*.tif` and `*.tiff`): a folder of that format's slices. Two
 //!    formats in one folder are refused, naming one file of each.
@@ -122,7 +123,12 @@ pub fn classify(dir: &Path) -> Result<FolderKind, VolumeError> {
         return Ok(FolderKind::Dicom { files: dcm });
     }
     if by_kind.is_empty() {
-        let tagged: Vec<PathBuf> = files.iter().filter(|f| has_dicm(f)).cloned().collect();
+        // A DICOMDIR (the index of a DICOM medium) has the preamble but no image.
+        let tagged: Vec<PathBuf> = files
+            .iter()
+            .filter(|f| !file_name(f).eq_ignore_ascii_case("DICOMDIR") && has_dicm(f))
+            .cloned()
+            .collect();
         if !tagged.is_empty() {
             return Ok(FolderKind::Dicom { files: tagged });
         }
