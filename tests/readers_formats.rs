@@ -590,6 +590,12 @@ fn a_3mf_holds_one_closed_outward_object_per_material_adding_up_to_the_box() {
             "-q",
         ]);
         assert_eq!(code, 0, "{rel}: {err}");
+        // Written under a temporary name and renamed: nothing else is left in the folder.
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, [std::ffi::OsString::from("part.3mf")], "{rel}");
         let (parts, unit, objects) = read_3mf(&out);
         for p in ["[Content_Types].xml", "_rels/.rels", "3D/3dmodel.model"] {
             assert!(

@@ -247,13 +247,13 @@ fn read_series(source: &Path, files: &[PathBuf]) -> Result<Source, VolumeError> 
         ));
     };
     let names: Vec<String> = infos.iter().map(|i| file_name(&i.path)).collect();
-    let multi: Vec<bool> = infos
-        .iter()
-        .enumerate()
-        .map(|(n, _)| planes.iter().filter(|p| p.file == n).count() > 1)
-        .collect();
+    // Frames of a file are named as such only where the file has more than one.
+    let mut frames_of = vec![0usize; infos.len()];
+    for p in &planes {
+        frames_of[p.file] += 1;
+    }
     let label = |p: &Plane| {
-        if multi[p.file] {
+        if frames_of[p.file] > 1 {
             format!("{} frame {}", names[p.file], p.frame)
         } else {
             names[p.file].clone()
