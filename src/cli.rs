@@ -52,8 +52,9 @@ pub enum Command {
 /// How to read the input: its path, and for headerless raw files their description.
 #[derive(Debug, Args, Clone)]
 pub struct InputArgs {
-    /// Input volume: .nrrd/.nhdr, .mha/.mhd, .tif/.tiff, a folder of TIFF slices, .raw/.vol
-    /// (with --dims and --dtype), .vgi, .pcr or .xtekct.
+    /// Input volume: .nrrd/.nhdr, .mha/.mhd, .tif/.tiff, .raw/.vol (with --dims and
+    /// --dtype), .vgi, .pcr, .xtekct, .dcm, a SkyScan _rec.log, or a folder: TIFF, PNG, BMP,
+    /// JPEG or DICOM slices, a SkyScan reconstruction, a Zarr array or OME-Zarr image.
     pub input: PathBuf,
     /// Raw volumes: size as X,Y,Z.
     #[arg(long, value_name = "X,Y,Z")]

@@ -166,7 +166,8 @@ fn grey_samples<'a>(
             format!("decoded to {} bytes, expected {need}", buf.len()),
         ));
     }
-    let le = |s: &[u8]| -> u32 {
+    // The crate hands samples over in the host's byte order.
+    let sample = |s: &[u8]| -> u32 {
         if size == 1 {
             s[0] as u32
         } else {
@@ -179,7 +180,7 @@ fn grey_samples<'a>(
             grey.extend(
                 buf[..need]
                     .chunks_exact(2)
-                    .flat_map(|s| (le(s) as u16).to_le_bytes()),
+                    .flat_map(|s| (sample(s) as u16).to_le_bytes()),
             );
             return Ok(grey);
         }
@@ -189,15 +190,19 @@ fn grey_samples<'a>(
     grey.clear();
     grey.reserve(shape.voxels() * size);
     for (n, px) in buf[..need].chunks_exact(channels * size).enumerate() {
-        let c: Vec<u32> = px.chunks_exact(size).map(le).collect();
+        let mut c = [0u32; 4];
+        for (v, s) in c.iter_mut().zip(px.chunks_exact(size)) {
+            *v = sample(s);
+        }
         let alpha_ok = channels < 4 || c[3] == opaque;
         if c[0] != c[1] || c[1] != c[2] || !alpha_ok {
             let (x, y) = (n % shape.width as usize, n / shape.width as usize);
             return Err(VolumeError::format(
                 path,
                 format!(
-                    "pixel ({x}, {y}) has colour {c:?} ({color:?}): ctmesh reads grey slices \
-                     (every pixel's red, green and blue equal, alpha opaque)"
+                    "pixel ({x}, {y}) has colour {:?} ({color:?}): ctmesh reads grey slices \
+                     (every pixel's red, green and blue equal, alpha opaque)",
+                    &c[..channels]
                 ),
             ));
         }
