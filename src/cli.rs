@@ -55,8 +55,9 @@ pub enum Command {
 /// How to read the input: its path, and for headerless raw files their description.
 #[derive(Debug, Args, Clone)]
 pub struct InputArgs {
-    /// Input volume: .nrrd/.nhdr, .mha/.mhd, .tif/.tiff, a folder of TIFF slices, .raw/.vol
-    /// (with --dims and --dtype), .vgi, .pcr or .xtekct.
+    /// Input volume: .nrrd/.nhdr, .mha/.mhd, .tif/.tiff, .raw/.vol (with --dims and
+    /// --dtype), .vgi, .pcr, .xtekct, .dcm, a SkyScan _rec.log, or a folder: TIFF, PNG, BMP,
+    /// JPEG or DICOM slices, a SkyScan reconstruction, a Zarr array or OME-Zarr image.
     pub input: PathBuf,
     #[command(flatten)]
     pub raw: RawArgs,
@@ -232,8 +233,9 @@ pub struct ExtractArgs {
     #[command(flatten)]
     pub materials: MaterialArgs,
     /// Output mesh: .ply (multi-material), .vtp (VTK XML PolyData for ParaView, the
-    /// materials as cell arrays), .obj (a group per material pair) or .stl (one closed solid
-    /// per material, NAME.stl beside OUT.stl).
+    /// materials as cell arrays), .obj (a group per material pair), .stl (one closed solid
+    /// per material, NAME.stl beside OUT.stl) or .3mf (those solids as one object per
+    /// material in one file).
     #[arg(short, long, value_name = "OUTPUT")]
     pub output: Option<PathBuf>,
     /// Write the PLY as text.

@@ -244,6 +244,8 @@ pub enum MeshFormat {
     Vtp,
     Obj,
     Stl,
+    /// `.3mf`: one object per material, the STL's solids in one package.
+    ThreeMf,
 }
 
 /// Everything `ctmesh extract` needs, checked.
@@ -374,10 +376,11 @@ impl ExtractConfig {
         let output = match &a.output {
             None => None,
             Some(p) => {
-                let f = match output_path("-o/--output", p, &["ply", "vtp", "obj", "stl"])? {
+                let f = match output_path("-o/--output", p, &["ply", "vtp", "obj", "stl", "3mf"])? {
                     "ply" => MeshFormat::Ply,
                     "vtp" => MeshFormat::Vtp,
                     "obj" => MeshFormat::Obj,
+                    "3mf" => MeshFormat::ThreeMf,
                     _ => MeshFormat::Stl,
                 };
                 Some((p.clone(), f))
@@ -507,10 +510,13 @@ impl ExtractConfig {
     }
 
     /// Whether the job builds the per-material solids, which need the box closure of the
-    /// contouring: for an STL output, or for a report (its volumes and components are the
-    /// solids'); no other output reads it.
+    /// contouring: for a solids output (STL, 3MF), or for a report (its volumes and
+    /// components are the solids'); no other output reads it.
     pub fn writes_solids(&self) -> bool {
-        matches!(self.output, Some((_, MeshFormat::Stl))) || self.report.is_some()
+        matches!(
+            self.output,
+            Some((_, MeshFormat::Stl | MeshFormat::ThreeMf))
+        ) || self.report.is_some()
     }
 
     /// Every setting that shapes the result, as flag → value, for a job's manifest: a

@@ -11,6 +11,7 @@ use crate::mesh::obj::write_obj;
 use crate::mesh::ply::{PlyFormat, PlyWriter};
 use crate::mesh::points::{PointRecord, write_points_from};
 use crate::mesh::stl::write_stl_of;
+use crate::mesh::threemf::write_3mf;
 use crate::mesh::{Beyond, Mesh, MeshError, MeshOut, Solids, Tee, VtpWriter};
 use crate::phantom::Truth;
 use crate::picture::slice::{Marker, Plane, markers};
@@ -241,8 +242,8 @@ fn label_writer(cfg: &ExtractConfig, vol: &dyn Volume) -> Result<Option<NrrdBric
 }
 
 /// Where the mesh goes as it is welded: a PLY or VTP streams straight to its file; OBJ
-/// (grouped by material pair) and STL (one solid per material, the box closure included)
-/// are written from the mesh in memory; with only --labels asked, nowhere.
+/// (grouped by material pair), STL and 3MF (one solid per material, the box closure
+/// included) are written from the mesh in memory; with only --labels asked, nowhere.
 enum MeshOutput {
     Ply(PlyWriter),
     Vtp(Box<VtpWriter>),
@@ -267,7 +268,7 @@ impl MeshOutput {
                 MeshOutput::Vtp(Box::new(VtpWriter::create(path, &names)?))
             }
             Some((_, MeshFormat::Obj)) => MeshOutput::Obj(Mesh::default()),
-            Some((_, MeshFormat::Stl)) => MeshOutput::Stl(Solids::new()),
+            Some((_, MeshFormat::Stl | MeshFormat::ThreeMf)) => MeshOutput::Stl(Solids::new()),
             None => MeshOutput::Nowhere,
         })
     }
@@ -330,6 +331,14 @@ fn finish(
         (MeshOutput::Ply(w), _) => w.commit()?,
         (MeshOutput::Vtp(w), _) => w.commit()?,
         (MeshOutput::Obj(mesh), Some((path, _))) => write_obj(path, &mesh, &names)?,
+        (MeshOutput::Stl(solids), Some((path, MeshFormat::ThreeMf))) => {
+            for name in write_3mf(path, &solids.finish(), &names)? {
+                eprintln!(
+                    "ctmesh: warning: material {name} has no face: {} holds no object for it",
+                    path.display()
+                );
+            }
+        }
         (MeshOutput::Stl(solids), Some((path, _))) => {
             let all: Vec<u8> = (0..names.len() as u8).collect();
             let which = cfg.stl_materials.as_deref().unwrap_or(&all);
