@@ -139,8 +139,8 @@ const OPEN: &[Open] = &[
     },
     // A box's sharp edges: dual contouring of ISO50's crossings keeps them sharper.
     Open {
-        spurious: Some(0.02),
-        labels: Some(0.95),
+        spurious: Some(0.0125),
+        labels: Some(0.955),
         median: Some(0.225),
         ..open("ctl_plastic_al_i0_1e3")
     },
@@ -154,9 +154,8 @@ const OPEN: &[Open] = &[
     },
     // Metal streaks: edge-points along the streaks.
     Open {
-        components: Some(24),
-        labels: Some(0.72),
-        median: Some(0.165),
+        components: Some(8),
+        labels: Some(0.765),
         ..open("steel_in_plastic")
     },
     Open {
@@ -179,7 +178,7 @@ const OPEN: &[Open] = &[
     // and bias curved ones outward (issue 16).
     Open {
         components: Some(16),
-        spurious: Some(0.035),
+        spurious: Some(0.027),
         median: Some(0.32),
         ..open("thin_fins")
     },

@@ -361,6 +361,12 @@ fn finish(
             m.floor.unsupported, m.floor.components, m.floor.points
         ));
     }
+    if m.floor.trimmed > 0 {
+        driver.progress().message(&format!(
+            "labels: {} grid points given ISO50's label, the values nowhere near their material",
+            m.floor.trimmed
+        ));
+    }
     driver.progress().message(&format!(
         "mesh: {} vertices, {} faces ({} grid points labelled by region, {} midpoint crossings, {} inconsistent crossings, {} pieces spilled to disk)",
         m.vertices, m.faces, m.region_points, m.midpoint_fallbacks, m.inconsistent_crossings, m.spilled_pieces

@@ -1053,26 +1053,36 @@ pub fn mesh_edges_in(
     let mut report = MeshReport::default();
 
     // Phase 3: labels on each core, kept as runs with the regions where none is defined.
+    // The values are read around each core, for the point floor.
     let grid = BrickGrid::new(dims, cfg.run.brick, [0; 3]);
+    let read_grid = BrickGrid::new(dims, cfg.run.brick, [topology::POINT_REACH; 3]);
     let mut regions: Vec<RegionBrick> = Vec::with_capacity(grid.len() as usize);
     driver.map_bricks_saved(
         "regions",
         SampleForm::F32,
         volume,
-        &grid,
+        &read_grid,
         units(work, "regions")?.as_ref(),
         |b: &BrickData, _: &mut ()| {
             let core = b.brick.core;
             let f = implicit::evaluate(oriented_points(res, &core.pad_by(reach)), &core, &iparams);
-            Ok::<_, ExtractError>(regions::local_regions(
-                &core,
-                &f.labels(),
-                &b.values,
-                &values,
-            ))
+            let mut labels = f.labels();
+            let sample = b.brick.sample;
+            let trimmed = if cfg.value_floor {
+                topology::point_floor(&mut labels, &core, &b.values, &sample, &values)
+            } else {
+                0
+            };
+            let core_values: Vec<f32> = core
+                .points()
+                .map(|p| b.values[sample.offset_of(p)])
+                .collect();
+            let r = regions::local_regions(&core, &labels, &core_values, &values);
+            Ok::<_, ExtractError>((r, trimmed))
         },
-        |_, r| {
+        |_, (r, trimmed)| {
             report.region_points += r.value_count.iter().sum::<u64>();
+            report.floor.trimmed += trimmed;
             regions.push(r);
             Ok(())
         },
@@ -1085,7 +1095,10 @@ pub fn mesh_edges_in(
     drop(resolved);
     let run_labels = if cfg.value_floor {
         let (l, floor) = topology::floor(&grid, &regions, &run_labels, &values);
-        report.floor = floor;
+        report.floor = topology::FloorReport {
+            trimmed: report.floor.trimmed,
+            ..floor
+        };
         l
     } else {
         run_labels

@@ -36,17 +36,45 @@
 //! ([`super::regions::RunLabels`]): runs of one label are united along rows, between rows and
 //! across brick faces; every count and choice is of grid points and faces, so the result
 //! does not depend on the bricks.
+//!
+//! **The point floor.** A component can be supported and still reach where the values do
+//! not put its material: a streak between two metal parts read as an air pocket larger than
+//! the one its values dip into, a bulge of noise on a face. Before the component floor (which
+//! then removes what it cuts off), brick by brick on the labels the implicit functions give
+//! ([`point_floor`]), a grid point `x` keeps its label `j` when
+//! - ISO50 gives `j` to `x` or to one of its 26 neighbours (the edges move an interface
+//!   against ISO50's by under a voxel: blur, curvature, cupping), or
+//! - `x` is a thin part's: its value lies beyond `m_k` toward `m_j` by [`POINT_CONTRAST`]
+//!   of the contrast (`k` the material ISO50 gives `x`; a fifth, below the quarter a whole
+//!   component needs, so that a thin fin whose peak barely reaches a quarter keeps its
+//!   flanks and is not cut into pieces), or
+//! - ISO50's `k` at `x` lies between `m_j` and the value of a material ISO50 gives a point
+//!   within two voxels of `x` (on each axis): `x` is in the blurred transition between `j`
+//!   and that material, where ISO50 reads the middle material (the false layer of a
+//!   three-material junction, up to two voxels thick where the step is steep) and the
+//!   edges are right.
+//!
+//! Any other point takes ISO50's label `k`. Each decision reads the values within
+//! [`POINT_REACH`] of `x` and its own label only, so it does not depend on the bricks.
 
 use std::collections::HashMap;
 
-use super::regions::{COMPONENT, RegionBrick, UnionFind, nearest_bit, overlapping_runs};
-use crate::grid::{BrickGrid, global_index};
+use super::regions::{
+    COMPONENT, RegionBrick, UNDEFINED, UnionFind, nearest_bit, nearest_material, overlapping_runs,
+};
+use crate::grid::{BrickGrid, Extent, global_index};
 
 /// A component's extreme value must lie this many noise deviations beyond its neighbour's
 /// material value for a thin part's support.
 pub const SUPPORT_NOISE: f64 = 5.0;
 /// ... and this share of the contrast between the two materials.
 pub const SUPPORT_CONTRAST: f64 = 0.25;
+/// A point's value beyond `m_k` toward `m_j` by this share of the contrast keeps its label
+/// `j` (the point floor's thin-part support).
+pub const POINT_CONTRAST: f64 = 0.2;
+/// How far the point floor reads around a point: a transition through a middle material
+/// is up to two voxels wide.
+pub const POINT_REACH: u64 = 2;
 /// Interior points a component needs for a noise of its own.
 pub const MIN_INTERIOR: u64 = 64;
 
@@ -59,6 +87,9 @@ pub struct FloorReport {
     pub unsupported: u64,
     /// Grid points relabelled.
     pub points: u64,
+    /// Grid points the point floor gave ISO50's label.
+    #[serde(default)]
+    pub trimmed: u64,
 }
 
 /// Calls `f(run_a, run_b, faces)` for every pair of runs that share grid faces (`faces` of
@@ -366,6 +397,59 @@ pub fn floor(
     (out, report)
 }
 
+/// The point floor (module docs) on a core's labels `labels` (x fastest over `core`;
+/// [`super::regions::UNDEFINED`] points are left alone), with the values `values` over
+/// `read` (`core` grown by [`POINT_REACH`] points on every side) and the materials' values. Returns how
+/// many points changed.
+pub fn point_floor(
+    labels: &mut [u8],
+    core: &Extent,
+    values: &[f32],
+    read: &Extent,
+    material_values: &[f64],
+) -> u64 {
+    debug_assert_eq!(labels.len() as u64, core.len());
+    debug_assert_eq!(values.len() as u64, read.len());
+    debug_assert!(read.contains_extent(&core.pad_by([POINT_REACH; 3])));
+    let iso: Vec<u8> = values
+        .iter()
+        .map(|&v| nearest_material(v as f64, material_values) as u8)
+        .collect();
+    let mut changed = 0u64;
+    for (l, p) in labels.iter_mut().zip(core.points()) {
+        let o = read.offset_of(p);
+        let (j, k) = (*l, iso[o]);
+        if j == k || j == UNDEFINED || j as usize >= material_values.len() {
+            continue;
+        }
+        let (mj, mk) = (material_values[j as usize], material_values[k as usize]);
+        let toward = (values[o] as f64 - mk) * (mj - mk).signum();
+        if toward >= POINT_CONTRAST * (mj - mk).abs() {
+            continue;
+        }
+        let mut keep = false;
+        'around: for z in p[2] - 2..p[2] + 3 {
+            for y in p[1] - 2..p[1] + 3 {
+                for x in p[0] - 2..p[0] + 3 {
+                    let n = iso[read.offset_of([x, y, z])];
+                    let near =
+                        (x - p[0]).abs() <= 1 && (y - p[1]).abs() <= 1 && (z - p[2]).abs() <= 1;
+                    let mn = material_values[n as usize];
+                    if (near && n == j) || (mk - mj) * (mk - mn) < 0.0 {
+                        keep = true;
+                        break 'around;
+                    }
+                }
+            }
+        }
+        if !keep {
+            *l = k;
+            changed += 1;
+        }
+    }
+    changed
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -619,5 +703,91 @@ mod tests {
         // A dip of 8 % of the contrast in quiet data: below the contrast share, relabelled.
         let (out, _) = block_with(pocket, 0, (MV[1] - 0.08 * (MV[1] - MV[0])) as f32, 10.0);
         assert_eq!(at(&out), 1);
+    }
+
+    /// The point floor against its rule, point by point: a block of material 1 (values
+    /// `MV[1]`) in material 0 (`MV[0]`), the cut's labels with extra layers of material 1.
+    #[test]
+    fn the_point_floor_gives_isos_label_only_beyond_a_voxel_of_isos_material() {
+        let dims = [16u64, 12, 12];
+        let e = Extent::from_dims(dims);
+        let block = Extent::new([4, 3, 3], [10, 9, 9]);
+        let mut values: Vec<f32> = e
+            .points()
+            .map(|p| if block.contains(p) { MV[1] } else { MV[0] } as f32)
+            .collect();
+        // A thin ridge at x = 13 (values 30 % of the contrast above m0): kept.
+        for p in Extent::new([13, 5, 5], [14, 7, 7]).points() {
+            values[e.offset_of(p)] = (MV[0] + 0.3 * (MV[1] - MV[0])) as f32;
+        }
+        // The cut: material 1 over x in [4, 14) (the block, a bulge of 4 voxels on its +x
+        // face, over the ridge), an undefined point in the air.
+        let wide = Extent::new([4, 3, 3], [14, 9, 9]);
+        let cut: Vec<u8> = e
+            .points()
+            .map(|p| match p {
+                [2, 2, 2] => UNDEFINED,
+                _ if wide.contains(p) => 1,
+                _ => 0,
+            })
+            .collect();
+        let core = Extent::new([2, 2, 2], [14, 10, 10]);
+        let mut labels: Vec<u8> = core.points().map(|p| cut[e.offset_of(p)]).collect();
+        let changed = point_floor(&mut labels, &core, &values, &e, &MV[..2]);
+        let mut want = 0;
+        for (p, &l) in core.points().zip(&labels) {
+            let expect = match p {
+                [2, 2, 2] => UNDEFINED,
+                // The block, and one voxel beyond its face: ISO50's 1 within reach.
+                _ if block.pad_by([1; 3]).intersect(&wide).contains(p) => 1,
+                // The ridge.
+                [13, 5..=6, 5..=6] => 1,
+                _ => 0,
+            };
+            if cut[e.offset_of(p)] != expect {
+                want += 1;
+            }
+            assert_eq!(l, expect, "{p:?}");
+        }
+        assert_eq!(changed, want);
+        assert!(changed > 60, "the case trims too little: {changed}");
+    }
+
+    /// Between air and steel, ISO50 reads aluminium in the blur: the cut's air there is
+    /// kept where steel lies within two voxels, and the same air with no steel in reach
+    /// (beyond a voxel of ISO50's air) is not.
+    #[test]
+    fn the_point_floor_keeps_a_transition_through_a_middle_material() {
+        let dims = [14u64, 5, 5];
+        let e = Extent::from_dims(dims);
+        let core = Extent::new([2, 2, 2], [12, 3, 3]);
+        let mv = [1000.0, 5000.0, 9000.0];
+        // x: 0..4 air, 4..7 values of aluminium (the blur), then `beyond`; the cut says
+        // air up to 7, then `beyond`'s label.
+        let floor = |beyond: usize| {
+            let values: Vec<f32> = e
+                .points()
+                .map(|p| match p[0] {
+                    0..4 => mv[0],
+                    4..7 => mv[1],
+                    _ => mv[beyond],
+                } as f32)
+                .collect();
+            let mut labels: Vec<u8> = core
+                .points()
+                .map(|p| if p[0] < 7 { 0 } else { beyond as u8 })
+                .collect();
+            let changed = point_floor(&mut labels, &core, &values, &e, &mv);
+            (labels, changed)
+        };
+        // Steel beyond: every air point kept (x = 4 beside ISO50's air, 5 and 6 within two
+        // voxels of its steel).
+        let (steel, changed) = floor(2);
+        assert_eq!(changed, 0);
+        assert_eq!(steel, [0, 0, 0, 0, 0, 2, 2, 2, 2, 2]);
+        // Aluminium beyond: x = 5 and 6 are more than a voxel from air and see no steel.
+        let (al, changed) = floor(1);
+        assert_eq!(changed, 2);
+        assert_eq!(al, [0, 0, 0, 1, 1, 1, 1, 1, 1, 1]);
     }
 }
