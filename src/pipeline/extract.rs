@@ -1073,10 +1073,14 @@ pub fn mesh_edges_in(
             } else {
                 0
             };
-            let core_values: Vec<f32> = core
-                .points()
-                .map(|p| b.values[sample.offset_of(p)])
-                .collect();
+            let sx = core.shape()[0] as usize;
+            let mut core_values = Vec::with_capacity(core.len() as usize);
+            for z in core.min[2]..core.max[2] {
+                for y in core.min[1]..core.max[1] {
+                    let o = sample.offset_of([core.min[0], y, z]);
+                    core_values.extend_from_slice(&b.values[o..o + sx]);
+                }
+            }
             let r = regions::local_regions(&core, &labels, &core_values, &values);
             Ok::<_, ExtractError>((r, trimmed))
         },

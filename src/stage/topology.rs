@@ -411,40 +411,48 @@ pub fn point_floor(
     debug_assert_eq!(labels.len() as u64, core.len());
     debug_assert_eq!(values.len() as u64, read.len());
     debug_assert!(read.contains_extent(&core.pad_by([POINT_REACH; 3])));
-    let iso: Vec<u8> = values
-        .iter()
-        .map(|&v| nearest_material(v as f64, material_values) as u8)
-        .collect();
-    let mut changed = 0u64;
-    for (l, p) in labels.iter_mut().zip(core.points()) {
-        let o = read.offset_of(p);
-        let (j, k) = (*l, iso[o]);
-        if j == k || j == UNDEFINED || j as usize >= material_values.len() {
-            continue;
-        }
+    let iso = |o: usize| nearest_material(values[o] as f64, material_values) as u8;
+    // Whether `x` = `p` (offset `o` in `read`) keeps the cut's `j` against ISO50's `k`.
+    let point_kept = |j: u8, k: u8, p: [i64; 3], o: usize| {
         let (mj, mk) = (material_values[j as usize], material_values[k as usize]);
         let toward = (values[o] as f64 - mk) * (mj - mk).signum();
         if toward >= POINT_CONTRAST * (mj - mk).abs() {
-            continue;
+            return true;
         }
-        let mut keep = false;
-        'around: for z in p[2] - 2..p[2] + 3 {
+        for z in p[2] - 2..p[2] + 3 {
             for y in p[1] - 2..p[1] + 3 {
                 for x in p[0] - 2..p[0] + 3 {
-                    let n = iso[read.offset_of([x, y, z])];
+                    let n = iso(read.offset_of([x, y, z]));
                     let near =
                         (x - p[0]).abs() <= 1 && (y - p[1]).abs() <= 1 && (z - p[2]).abs() <= 1;
                     let mn = material_values[n as usize];
                     if (near && n == j) || (mk - mj) * (mk - mn) < 0.0 {
-                        keep = true;
-                        break 'around;
+                        return true;
                     }
                 }
             }
         }
-        if !keep {
-            *l = k;
-            changed += 1;
+        false
+    };
+    let mut changed = 0u64;
+    let s = core.shape().map(|v| v as usize);
+    for (r, row) in labels.chunks_exact_mut(s[0].max(1)).enumerate() {
+        let (y, z) = (
+            core.min[1] + (r % s[1]) as i64,
+            core.min[2] + (r / s[1]) as i64,
+        );
+        let base = read.offset_of([core.min[0], y, z]);
+        for (i, l) in row.iter_mut().enumerate() {
+            let j = *l;
+            if j == UNDEFINED || j as usize >= material_values.len() {
+                continue;
+            }
+            let o = base + i;
+            let k = iso(o);
+            if j != k && !point_kept(j, k, [core.min[0] + i as i64, y, z], o) {
+                *l = k;
+                changed += 1;
+            }
         }
     }
     changed
