@@ -17,7 +17,7 @@
 //! | the ISO50 baseline (`--method iso`) | [`stage::iso`] |
 //! | meshes: seam merge, the per-material solids (box closure), PLY/VTP/OBJ/STL, the independent checker | [`mesh`] |
 //! | materials from flags or a TOML file | [`materials`] |
-//! | histogram and suggested materials (`ctmesh info`) | [`stats`] |
+//! | histogram, range ([`stats`]); the materials suggested from the edges and the histogram (`ctmesh info`, `extract --materials auto`) | [`suggest`], [`pipeline::info`] |
 //! | analytic test volumes with truth (`ctmesh phantom`) | [`phantom`] |
 //! | the commands behind the binary | [`commands`] |
 //! | shell completions and man pages from the same clap definitions | [`commands::completions`], [`commands::man`] |
@@ -40,6 +40,7 @@ pub mod pipeline;
 pub mod simd;
 pub mod stage;
 pub mod stats;
+pub mod suggest;
 pub mod volume;
 
 /// The crate version and the git commit it was built from, as `ctmesh --version` shows it:

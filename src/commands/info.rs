@@ -1,9 +1,9 @@
-//! `ctmesh info`: what a volume is and which materials its histogram suggests, computed
-//! through the driver in bounded memory (two passes: range, then histogram). With
+//! `ctmesh info`: what a volume is and which materials its edges and histogram suggest,
+//! computed through the driver in bounded memory ([`crate::pipeline::info`],
+//! [`crate::suggest`]), with what was set aside as no material and why. With
 //! `--histogram H.png` it also draws the histogram with the material ranges — those given
 //! with `-m`/`--materials`, else the suggested ones ([`crate::picture::histogram`]).
 
-use crate::pipeline::SampleForm;
 use std::io::Write;
 
 use anyhow::{Context, Result};
@@ -11,12 +11,12 @@ use serde_json::json;
 
 use crate::cli::InfoArgs;
 use crate::config::{RunConfig, flag_error, open_options, read_materials};
-use crate::grid::BrickGrid;
 use crate::materials::Material;
 use crate::picture::histogram::{self, Band};
 use crate::picture::raster::{check_png_path, write_png};
-use crate::pipeline::{BrickData, Driver};
-use crate::stats::{Histogram, Range, Suggested, fmt_num, suggest_materials};
+use crate::pipeline::Driver;
+use crate::stats::{Histogram, Range, fmt_num};
+use crate::suggest::{Source, Suggestions};
 use crate::volume::{self, Volume, VolumeInfo};
 
 /// Everything `info` reports.
@@ -24,48 +24,17 @@ pub struct Report {
     pub info: VolumeInfo,
     pub range: Range,
     pub histogram: Histogram,
-    pub suggested: Vec<Suggested>,
+    pub suggested: Suggestions,
 }
 
-/// Range and histogram of a whole volume, brick by brick.
+/// Range, histogram and suggested materials of a whole volume, brick by brick.
 pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report {
-    let info = volume.info().clone();
-    let grid = BrickGrid::new(info.dims, brick, [0; 3]);
-    let mut range = Range::default();
-    let _ = driver.map_bricks(
-        "range",
-        SampleForm::F32,
-        volume,
-        &grid,
-        |d: &BrickData, _: &mut ()| Ok::<_, ()>(Range::of(&d.values)),
-        |_, r| {
-            range.merge(&r);
-            Ok(())
-        },
-    );
-    let mut histogram = Histogram::for_range(&range, !info.dtype.is_float());
-    let empty = histogram.empty_like();
-    let _ = driver.map_bricks(
-        "histogram",
-        SampleForm::F32,
-        volume,
-        &grid,
-        |d: &BrickData, _: &mut ()| {
-            let mut h = empty.clone();
-            h.add(&d.values);
-            Ok::<_, ()>(h)
-        },
-        |_, h| {
-            histogram.merge(&h);
-            Ok(())
-        },
-    );
-    let suggested = suggest_materials(&histogram, 6);
+    let a = crate::pipeline::info::analyse(volume, driver, brick);
     Report {
-        info,
-        range,
-        histogram,
-        suggested,
+        info: volume.info().clone(),
+        range: a.range,
+        histogram: a.histogram,
+        suggested: a.suggestions,
     }
 }
 
@@ -99,6 +68,7 @@ pub fn analyse_and_draw(args: &InfoArgs) -> Result<Report> {
     if let Some(p) = &args.pictures.histogram {
         let bands: Vec<Band> = if given.is_empty() {
             r.suggested
+                .materials
                 .iter()
                 .map(|s| Band {
                     name: s.name.clone(),
@@ -161,8 +131,14 @@ pub fn to_json(r: &Report) -> serde_json::Value {
             "p99": r.histogram.quantile(0.99),
         },
         "histogram": { "lo": r.histogram.lo, "hi": r.histogram.hi, "bins": r.histogram.counts.len() },
-        "suggested": r.suggested.iter().map(|s| json!({"name": s.name, "value": s.value, "tol": s.tol, "fraction": s.fraction})).collect::<Vec<_>>(),
-        "flags": r.suggested.iter().map(Suggested::flag).collect::<Vec<_>>().join(" "),
+        "noise": r.suggested.noise,
+        "blur": r.suggested.sigma,
+        "edges_sampled": r.suggested.edges_sampled,
+        "edge_every": r.suggested.edge_every,
+        "suggested": r.suggested.materials,
+        "flags": r.suggested.flags(),
+        "set_aside": r.suggested.set_aside,
+        "notes": r.suggested.notes,
     })
 }
 
@@ -210,26 +186,49 @@ fn write_text(out: &mut impl Write, name: &str, r: &Report) -> std::io::Result<(
         fmt_num(h.quantile(0.5)),
         fmt_num(h.quantile(0.99))
     )?;
-    writeln!(out, "  histogram peaks:")?;
-    for s in &r.suggested {
+    let sg = &r.suggested;
+    writeln!(
+        out,
+        "  noise    {} per voxel; blur {}; {} edge-points sampled (1 in {})",
+        fmt_num(sg.noise),
+        sg.sigma
+            .map_or("- (no edge)".to_string(), |s| format!("{s:.2} voxels")),
+        sg.edges_sampled,
+        sg.edge_every
+    )?;
+    writeln!(out, "  materials (value ± tolerance; what supports it):")?;
+    for s in &sg.materials {
+        let from = match s.source {
+            Source::Inside => "value of its inside",
+            Source::Edges => "value from its edges",
+            Source::Thin => "value from thin parts' ridges",
+        };
         writeln!(
             out,
-            "    {:<10} {:>10} ± {:<8} {:5.1} % of voxels",
+            "    {:<10} {:>10} ± {:<8} noise {:<7} {:5.1} % of voxels, {} inside, {} edge sides, {} thin ridges ({from})",
             s.name,
             fmt_num(s.value),
             fmt_num(s.tol),
-            100.0 * s.fraction
+            fmt_num(s.spread),
+            100.0 * s.fraction,
+            s.voxels,
+            s.edges,
+            s.thin,
         )?;
     }
+    for a in &sg.set_aside {
+        writeln!(
+            out,
+            "  set aside  {} ({} voxels): {}",
+            fmt_num(a.value),
+            a.voxels,
+            a.reason
+        )?;
+    }
+    for n in &sg.notes {
+        writeln!(out, "  note     {n}")?;
+    }
     writeln!(out, "  suggested materials:")?;
-    writeln!(
-        out,
-        "    {}",
-        r.suggested
-            .iter()
-            .map(Suggested::flag)
-            .collect::<Vec<_>>()
-            .join(" ")
-    )?;
+    writeln!(out, "    {}", sg.flags())?;
     Ok(())
 }

@@ -284,7 +284,7 @@ impl Scene {
                     format!("expected a finite number, got {}", m.value),
                 ));
             }
-            if let Some((lo, hi)) = dtype_range(self.dtype)
+            if let Some((lo, hi)) = self.dtype.limits()
                 && !(lo..=hi).contains(&m.value)
             {
                 return Err(field_error(
@@ -585,19 +585,6 @@ impl Scene {
             .map(|(m, t)| format!("-m {}={}+-{}", m.name, fmt_num(m.value), fmt_num(t)))
             .collect::<Vec<_>>()
             .join(" ")
-    }
-}
-
-/// The integer range of a dtype, `None` for floats.
-fn dtype_range(d: DType) -> Option<(f64, f64)> {
-    match d {
-        DType::U8 => Some((0.0, u8::MAX as f64)),
-        DType::I8 => Some((i8::MIN as f64, i8::MAX as f64)),
-        DType::U16 => Some((0.0, u16::MAX as f64)),
-        DType::I16 => Some((i16::MIN as f64, i16::MAX as f64)),
-        DType::U32 => Some((0.0, u32::MAX as f64)),
-        DType::I32 => Some((i32::MIN as f64, i32::MAX as f64)),
-        DType::F32 | DType::F64 => None,
     }
 }
 

@@ -11,6 +11,7 @@
 
 pub mod checkpoint;
 pub mod extract;
+pub mod info;
 pub mod job;
 pub mod progress;
 pub mod spill;

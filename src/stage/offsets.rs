@@ -1136,6 +1136,62 @@ pub fn offsets(
     }
 }
 
+/// What [`sides`] reads around an offset-point besides the point itself.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Around {
+    /// `I` the given distance further along the edge's normal on the point's side.
+    pub beyond: f32,
+    /// The largest `|I(q) − (I(q + h·u) + I(q − h·u))/2|` over the principal axis `u` of the
+    /// Hessian at `q` and the three grid axes, `h` the same distance: how far `q` stands
+    /// above (or below) its surroundings across a thin part or beside a junction, which a
+    /// material's plateau does not.
+    pub across: f32,
+}
+
+/// The two descended offset-points of every edge-point (`+n` side first), each with the
+/// ridge of the thin part it stands on, if any, and the values around it ([`Around`],
+/// `reach` physical away) — what [`offsets`] reads of the values on both sides of an
+/// edge, without placing the edge (no step fit, no half level), for [`crate::suggest`],
+/// which reads the materials off them before any is known (a side stands on a material's
+/// plateau where the values around are the same). The same points as [`offsets`] gives,
+/// bit for bit. `values` is laid out over `ext`, which must cover
+/// `core.pad_by(params.halo())` for edge-points in `core`, and `reach` must be at most the
+/// ridge reach.
+pub fn sides(
+    values: &[f32],
+    ext: &Extent,
+    edges: &[EdgeInput],
+    params: &OffsetParams,
+    reach: f64,
+) -> Vec<([OffsetPoint; 2], [Around; 2])> {
+    let f = Fields::new(values, ext, params.spacing);
+    let mut buf = Vec::new();
+    edges
+        .iter()
+        .map(|e| {
+            let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
+            for q in pair.iter_mut() {
+                q.ridge = ridge_at(&f, q.pos, params, &mut buf).map(|r| r.0);
+            }
+            let around = [1.0, -1.0].map(|side: f64| {
+                let q = pair[(side < 0.0) as usize].pos;
+                let (_, u) = principal_axis(f.hessian(q));
+                let at = |n: [f64; 3], t: f64| f.value_along(q, n, t);
+                let centre = at(u, 0.0);
+                let across = [u, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+                    .iter()
+                    .map(|&v| (centre - 0.5 * (at(v, reach) + at(v, -reach))).abs())
+                    .fold(0.0, f64::max);
+                Around {
+                    beyond: at(e.normal, side * reach) as f32,
+                    across: across as f32,
+                }
+            });
+            (pair, around)
+        })
+        .collect()
+}
+
 /// What [`offsets`] finds for a brick's edge-points, one entry per point.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Offsets {

@@ -67,6 +67,19 @@ impl DType {
     pub fn is_float(self) -> bool {
         matches!(self, DType::F32 | DType::F64)
     }
+
+    /// The smallest and largest value an integer type holds; `None` for floats.
+    pub fn limits(self) -> Option<(f64, f64)> {
+        match self {
+            DType::U8 => Some((0.0, u8::MAX as f64)),
+            DType::I8 => Some((i8::MIN as f64, i8::MAX as f64)),
+            DType::U16 => Some((0.0, u16::MAX as f64)),
+            DType::I16 => Some((i16::MIN as f64, i16::MAX as f64)),
+            DType::U32 => Some((0.0, u32::MAX as f64)),
+            DType::I32 => Some((i32::MIN as f64, i32::MAX as f64)),
+            DType::F32 | DType::F64 => None,
+        }
+    }
 }
 
 impl std::fmt::Display for DType {

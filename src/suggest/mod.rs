@@ -1,0 +1,1315 @@
+//! The materials a volume holds, suggested from its edges and its histogram (`ctmesh info`,
+//! `ctmesh extract --materials auto`).
+//!
+//! A histogram peak shows a material that fills many voxels; a small or thin part fills too
+//! few for a peak, and reconstruction artefacts make peaks of their own. The edges show
+//! every material that has a surface: on both sides of a strong edge the profile levels
+//! off at the values of the two materials that meet there (METHOD.md Step 2's offset-points
+//! descend to exactly there), and a thin part's side stands on a ridge whose height and
+//! area tell its material under the blur (`stage::offsets`, "Thin parts"). So the evidence
+//! ([`Evidence`], gathered brick by brick in bounded memory by `pipeline::info` from
+//! [`brick`]'s functions) is
+//!
+//! - the joint histogram of (value, `|g|`) over all voxels ([`brick::JointHistogram`]): its
+//!   value marginal is the histogram; the voxels whose `|g|` is at the noise are a
+//!   material's inside, whose spread is that material's noise where it is;
+//! - the value histogram of each z slab;
+//! - a hashed share of the Canny edge-points above a noise-proof threshold, each with the
+//!   values (or ridges) on both its sides ([`brick::EdgeSample`]);
+//! - the blur of the edge profiles (`stage::edges::sigma`).
+//!
+//! [`suggest`] combines them:
+//!
+//! 1. **Fills and clips.** A bin that holds many voxels and ten times its neighbours is one
+//!    value repeated: the field of view's fill, values clipped at the type's limit. Where the
+//!    data has noise (wider than two bins) such a spike is narrower than the noise of any
+//!    material, so it is set aside and its voxels and edge readings left out of the rest.
+//! 2. **Noise.** `a`, the Maxwell scale of `|g|` (median / 1.538) over the remaining voxels,
+//!    most of which lie inside materials; `s = a·√2·d` is a voxel's noise deviation.
+//! 3. **Candidates.** Peaks of the readings of strong step edges (both sides levelled off,
+//!    contrast above `6s`), smoothed by `s`, with at least [`MIN_READINGS`] readings; and
+//!    peaks of the flat voxels' histogram (`|g| < 3a`) holding at least [`MIN_BULK_SHARE`]
+//!    of the voxels. Candidates closer than [`MERGE_SPREADS`] of their spreads are one.
+//! 4. **Each material's inside.** Its range reaches halfway (in units of the two spreads)
+//!    to its neighbours; its inside is the voxels of that range whose `|g|` is below both
+//!    `3·a_j` — `a_j` the gradient noise of the voxels at its value, its own noise, higher
+//!    in metal — and `1/20` of its weakest edge's gradient maximum, so at least 2.4 blur
+//!    widths from its surfaces where they are clear of the noise. The value is the inside's
+//!    median, the spread its robust deviation (1.4826·MAD), where it has at least
+//!    [`MIN_INSIDE`] voxels; else (a small part) the edge readings'.
+//! 5. **Thin parts.** A ridge of height `P` and area `A` over a foot `b` is what a part of
+//!    contrast `Δ` and width `w = A/Δ` shows under the blur σ where
+//!    `P = Δ·erf(w/(2√2σ))`. A ridge that no candidate predicts is inverted for `Δ`; where
+//!    the inversion is well conditioned (the part is not much thinner than the blur, so
+//!    `P` stays clear of the thin limit `A/(σ√(2π))`), the ridges that agree on `b + Δ`
+//!    make a thin-only material. Parts much thinner than the blur show only their area;
+//!    their material cannot be told and `info` says so.
+//! 6. **Artefacts set aside** (each with its reason): a candidate pinned at the type's limit
+//!    or at 0 with no surface (no edge readings), and a candidate without a surface whose
+//!    voxels lie in one slab of the volume (a cone-beam band).
+//! 7. **Tolerances** from each material's noise where it is: `max(3·spread, half the 2–98 %
+//!    range of its inside)`, at most 45 % of the gap to its nearest neighbour (so no two
+//!    ranges overlap) and at least 2 % of it.
+
+pub mod brick;
+
+use serde::Serialize;
+
+use crate::stage::edges::sigma::MAXWELL_MEDIAN;
+use crate::stage::offsets::{Stop, erf};
+use crate::stats::{Histogram, fmt_num};
+use crate::volume::DType;
+use brick::{EdgeSample, G_BINS, JointHistogram};
+
+/// Everything [`suggest`] reads, gathered over the bricks.
+#[derive(Clone, Debug)]
+pub struct Evidence {
+    /// (value, `|g|`) of every voxel ([`brick::joint`]).
+    pub gradient: JointHistogram,
+    /// (value, flatness) of every voxel ([`brick::JointBrick::flatness`]).
+    pub flatness: JointHistogram,
+    /// Per z slab (`slab_height` planes each), the value counts in the histograms' bins.
+    pub slabs: Vec<Vec<u64>>,
+    pub slab_height: u64,
+    /// The sampled edge-points, sorted by global index.
+    pub edges: Vec<EdgeSample>,
+    /// One edge-point in this many was sampled.
+    pub edge_every: u64,
+    /// The blur of the edge profiles, voxels of `d`; `None` without edges.
+    pub sigma: Option<f64>,
+    /// The smallest spacing.
+    pub d: f64,
+    pub dtype: DType,
+}
+
+/// Where a suggested value comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// The median of the material's inside (voxels away from its surfaces).
+    Inside,
+    /// The median of the values its edges level off at (a part too small for an inside).
+    Edges,
+    /// The ridges of thin parts, inverted under the blur (no part reaches the value).
+    Thin,
+}
+
+/// A suggested material, ready to paste as `-m NAME=VALUE+-TOL`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Suggestion {
+    pub name: String,
+    pub value: f64,
+    pub tol: f64,
+    /// Share of the volume's voxels in its range.
+    pub fraction: f64,
+    /// Its noise deviation where it is (the spread of its inside, or of its readings).
+    pub spread: f64,
+    /// Voxels of its inside.
+    pub voxels: u64,
+    /// Sides of sampled strong step edges that read it.
+    pub edges: u64,
+    /// Sampled thin-part ridges it explains.
+    pub thin: u64,
+    pub source: Source,
+}
+
+impl Suggestion {
+    pub fn flag(&self) -> String {
+        format!(
+            "-m {}={}+-{}",
+            self.name,
+            fmt_num(self.value),
+            fmt_num(self.tol)
+        )
+    }
+}
+
+/// What [`suggest`] set aside as no material, and why.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SetAside {
+    pub value: f64,
+    pub voxels: u64,
+    /// Sides of sampled edges that read it.
+    pub edges: u64,
+    pub reason: String,
+}
+
+/// The suggestions, what was set aside, and the figures they rest on.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Suggestions {
+    pub materials: Vec<Suggestion>,
+    pub set_aside: Vec<SetAside>,
+    /// A voxel's noise deviation `s` over the volume (from the median `|g|`).
+    pub noise: f64,
+    /// The blur of the edge profiles, voxels.
+    pub sigma: Option<f64>,
+    /// Edge-points sampled, and one in how many.
+    pub edges_sampled: u64,
+    pub edge_every: u64,
+    /// What else a user should know (thin parts whose material cannot be told).
+    pub notes: Vec<String>,
+}
+
+impl Suggestions {
+    /// The `-m` flags of every material, one line.
+    pub fn flags(&self) -> String {
+        self.materials
+            .iter()
+            .map(Suggestion::flag)
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
+    /// The suggestions as materials for a job.
+    pub fn to_materials(&self) -> Vec<crate::materials::Material> {
+        self.materials
+            .iter()
+            .map(|s| crate::materials::Material {
+                name: s.name.clone(),
+                value: s.value,
+                tol: s.tol,
+            })
+            .collect()
+    }
+}
+
+/// A bin is a spike (one repeated value) with at least this many times the counts of each
+/// of its two neighbours on either side ...
+const SPIKE_RATIO: f64 = 10.0;
+/// ... and at least this share of the voxels (and [`SPIKE_MIN`] voxels).
+const SPIKE_SHARE: f64 = 1e-3;
+const SPIKE_MIN: u64 = 50;
+/// The data has noise (and a spike is narrower than it) when `s` is at least this many bins.
+const NOISY_BINS: f64 = 2.0;
+/// Step edges count when their two readings differ by this many noise deviations.
+const STEP_CONTRAST: f64 = 6.0;
+/// A side has levelled off when its `|g|` is down to this share of the edge's.
+const LEVEL_SHARE: f32 = 0.25;
+/// A levelled side's value a voxel beyond stays within this share of the step's contrast.
+const LEVEL_BEYOND: f32 = 0.2;
+/// A candidate from the edges needs this many readings (sampled sides).
+pub const MIN_READINGS: f64 = 24.0;
+/// A candidate from the histogram needs this share of the flat voxels (and [`MIN_INSIDE`]).
+pub const MIN_BULK_SHARE: f64 = 0.002;
+/// A material's value comes from its inside when that has this many voxels.
+pub const MIN_INSIDE: f64 = 64.0;
+/// Candidates closer than this many of their spreads are one material.
+pub const MERGE_SPREADS: f64 = 3.0;
+/// Peaks lower than this share of a higher neighbour's, above the valley between, are its
+/// shoulders.
+const PROMINENCE: f64 = 0.6;
+/// Candidates that never touch are one material when closer than this share of their
+/// contrast to the others ([`merge`]).
+const NEAR_SHARE: f64 = 0.3;
+/// A part too small for an inside is a material when its readings spread at most this
+/// many times as far as a reading's noise.
+const TIGHT_READINGS: f64 = 2.0;
+/// Peaks are measured within this many of their deviations.
+const WINDOW_SPREADS: f64 = 4.0;
+/// Two candidates are one material when the flat voxels' density between them stays above
+/// this share of its value at the lower of them ([`Valleys`]) ...
+const VALLEY: f64 = 0.5;
+/// ... which is at least this many voxels per bin; flat meaning `|g|` below this share of
+/// the gradient maximum of an edge between them.
+const MIN_VALLEY_DENSITY: f64 = 4.0;
+const DRIFT_GRADIENT: f64 = 0.35;
+/// Flat voxels: flatness below this many times the median flatness (over the volume, or
+/// of the voxels at a material's value: its own noise) ...
+const FLAT_NOISE: f64 = 2.0;
+/// ... or below this share of the gradient maximum of the material's weakest edge, where
+/// that is higher (a drift inside it, as cupping, is no edge): 2.1 blur widths from the
+/// edge, whose partial volume is then 2 % of its contrast.
+const FLAT_EDGE: f64 = 0.12;
+/// ... but not above this share of it (1.7 blur widths from the edge, a partial volume of
+/// 4.5 % of its contrast), where the noise is higher (the insides are then partly noise's).
+const FLAT_CAP: f64 = 0.25;
+/// The 2–98 % range of a material's inside is taken within this many spreads of its value.
+const DRIFT_SPREADS: f64 = 5.0;
+/// The median of a noise's flatness over its lower quartile (about).
+const NOISE_Q25: f64 = 1.25;
+/// `√(2π)`.
+const SQRT_2PI: f64 = 2.506_628_274_631_000_7;
+/// A ridge is explained by a material whose plate of the ridge's area stands at least as
+/// high, less this share (and [`EXPLAIN_NOISE`] noise deviations).
+const EXPLAIN_SHARE: f64 = 0.1;
+const EXPLAIN_NOISE: f64 = 3.0;
+/// A ridge's foot lies within this many spreads of a material's value.
+const FOOT_SPREADS: f64 = 3.0;
+/// The relative precision of a ridge's height for its inversion (the blur's and the fit's).
+const RIDGE_PRECISION: f64 = 0.05;
+/// A ridge's inversion is well conditioned when its contrast is known to this ratio.
+const WELL_CONDITIONED: f64 = 1.35;
+/// Ridges no material explains and no inversion can place are worth a note when they are
+/// this share of the ridges on materials' feet.
+const UNKNOWN_SHARE: f64 = 0.1;
+/// A thin-only material needs this many agreeing ridges.
+pub const MIN_THIN: f64 = 12.0;
+/// A candidate without a surface whose voxels lie in one slab by this share is a band.
+const ONE_SLAB_SHARE: f64 = 0.8;
+/// At most this many materials are suggested (the best supported).
+pub const MAX_MATERIALS: usize = 8;
+/// Tolerances: at most this share of the gap to the nearest neighbour ...
+const TOL_MAX_GAP: f64 = 0.45;
+/// ... and at least this share.
+const TOL_MIN_GAP: f64 = 0.02;
+
+/// A material while the suggestion is made.
+#[derive(Clone, Debug)]
+struct Cand {
+    value: f64,
+    spread: f64,
+    /// Step readings near it, flat voxels near it.
+    readings: f64,
+    bulk: f64,
+    /// Interior voxels and the inside's quantiles.
+    inside: f64,
+    q02: f64,
+    q98: f64,
+    thin: u64,
+    source: Source,
+    /// Share of all voxels in its range, and of those in its fullest slab.
+    fraction: f64,
+    one_slab: Option<(usize, f64)>,
+    /// Where two parts of one material that read differently were merged: the values its
+    /// readings span (their median is its value).
+    span: Option<(f64, f64)>,
+}
+
+/// Bins of a density: value of bin `i`'s centre, bin of a value.
+#[derive(Clone, Copy, Debug)]
+struct Bins {
+    lo: f64,
+    width: f64,
+    n: usize,
+}
+
+impl Bins {
+    fn centre(&self, i: f64) -> f64 {
+        self.lo + (i + 0.5) * self.width
+    }
+    fn of(&self, v: f64) -> usize {
+        (((v - self.lo) / self.width) as i64).clamp(0, self.n as i64 - 1) as usize
+    }
+}
+
+/// Gaussian smoothing of `c` by `sigma` bins (truncated at 4σ, renormalised at the ends).
+fn smooth(c: &[f64], sigma: f64) -> Vec<f64> {
+    let sigma = sigma.max(0.5);
+    let r = (4.0 * sigma).ceil() as i64;
+    let k: Vec<f64> = (-r..=r)
+        .map(|i| (-((i * i) as f64) / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let n = c.len() as i64;
+    (0..n)
+        .map(|i| {
+            let (mut s, mut w) = (0.0, 0.0);
+            for (j, kv) in (-r..=r).zip(&k) {
+                let t = i + j;
+                if t >= 0 && t < n {
+                    s += kv * c[t as usize];
+                    w += kv;
+                }
+            }
+            s / w
+        })
+        .collect()
+}
+
+/// The prominent peaks of a smoothed density: local maxima that fall, toward every higher
+/// peak, to a valley below [`PROMINENCE`] of their height.
+fn peaks(s: &[f64]) -> Vec<usize> {
+    let n = s.len();
+    let all: Vec<usize> = (0..n)
+        .filter(|&i| {
+            let l = if i > 0 { s[i - 1] } else { f64::NEG_INFINITY };
+            let r = if i + 1 < n { s[i + 1] } else { f64::NEG_INFINITY };
+            s[i] > 0.0 && s[i] >= l && s[i] > r
+        })
+        .collect();
+    all.iter()
+        .copied()
+        .filter(|&p| {
+            all.iter().all(|&q| {
+                if q == p || s[q] < s[p] || (s[q] == s[p] && q > p) {
+                    return true;
+                }
+                let (a, b) = if q < p { (q, p) } else { (p, q) };
+                let valley = s[a..=b].iter().copied().fold(f64::INFINITY, f64::min);
+                valley <= PROMINENCE * s[p]
+            })
+        })
+        .collect()
+}
+
+/// Weighted quantile (value) of the counts `c` over bins `[a, b]` (linear within a bin).
+fn quantile(c: &[f64], bins: Bins, a: usize, b: usize, q: f64) -> f64 {
+    let total: f64 = c[a..=b].iter().sum();
+    if total <= 0.0 {
+        return bins.centre((a + b) as f64 / 2.0);
+    }
+    let want = q * total;
+    let mut seen = 0.0;
+    for (i, &v) in c.iter().enumerate().take(b + 1).skip(a) {
+        if v > 0.0 && seen + v >= want {
+            let f = ((want - seen) / v).clamp(0.0, 1.0);
+            return bins.lo + (i as f64 + f) * bins.width;
+        }
+        seen += v;
+    }
+    bins.lo + (b + 1) as f64 * bins.width
+}
+
+/// The peak of the counts `c` near `start` (the highest of their smoothing by `h` bins
+/// within `reach` of it): its bin and width, `(HWHM of its wider side)/1.1774` — the
+/// deviation of a Gaussian peak, and for a skewed one (a material whose value drifts) its
+/// spread toward the drift; `None` if there are no counts there.
+fn peak_near(c: &[f64], bins: Bins, start: f64, reach: f64, h: f64) -> Option<(usize, f64)> {
+    let s = smooth(c, h);
+    let (a, b) = (bins.of(start - reach), bins.of(start + reach));
+    let p = (a..=b).max_by(|&x, &y| s[x].total_cmp(&s[y]).then(y.cmp(&x)))?;
+    if s[p] <= 0.0 {
+        return None;
+    }
+    let half = 0.5 * s[p];
+    let left = (0..p).rev().find(|&i| s[i] < half).map_or(p, |i| p - i);
+    let right = (p + 1..s.len()).find(|&i| s[i] < half).map_or(s.len() - 1 - p, |i| i - p);
+    let hwhm = left.max(right).max(1) as f64 * bins.width;
+    Some((p, hwhm / 1.1774))
+}
+
+/// Median, robust deviation (1.4826·MAD) and mass of the counts within `±WINDOW_SPREADS`
+/// deviations (`spread`, fixed) of a peak, the window's centre moved to the median until it
+/// settles.
+fn local_stats(c: &[f64], bins: Bins, start: f64, spread: f64) -> (f64, f64, f64) {
+    let w = WINDOW_SPREADS * spread.max(bins.width);
+    let mut m = start;
+    let mut out = (m, spread, 0.0);
+    for _ in 0..8 {
+        let (a, b) = (bins.of(m - w), bins.of(m + w));
+        let mass: f64 = c[a..=b].iter().sum();
+        if mass <= 0.0 {
+            break;
+        }
+        let med = quantile(c, bins, a, b, 0.5);
+        let mut dev: Vec<(f64, f64)> = (a..=b)
+            .map(|i| ((bins.centre(i as f64) - med).abs(), c[i]))
+            .filter(|d| d.1 > 0.0)
+            .collect();
+        dev.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let mut seen = 0.0;
+        let mut mad = 0.0;
+        for (d, wt) in dev {
+            seen += wt;
+            if seen >= 0.5 * mass {
+                mad = d;
+                break;
+            }
+        }
+        // Bins quantise the deviation: at least a third of a bin.
+        out = (med, (1.4826 * mad).max(bins.width / 3.0), mass);
+        let done = (med - m).abs() <= 0.5 * bins.width;
+        m = med;
+        if done {
+            break;
+        }
+    }
+    out
+}
+
+/// `Δ > 0` with `Δ·erf(A/(2√2σΔ)) = P` (a plate's ridge height under the blur σ), for
+/// `0 < P < A/(σ√(2π))`; `None` outside that (the thin limit or beyond).
+pub fn ridge_contrast(p: f64, a: f64, sigma: f64) -> Option<f64> {
+    let limit = a / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+    if !(p > 0.0 && a > 0.0 && sigma > 0.0 && p < limit) {
+        return None;
+    }
+    let c = a / (2.0 * std::f64::consts::SQRT_2 * sigma);
+    let g = |x: f64| x * erf(c / x) - p;
+    // g(P) < 0; g grows to limit − P > 0.
+    let (mut lo, mut hi) = (p, p);
+    for _ in 0..200 {
+        hi *= 2.0;
+        if g(hi) > 0.0 {
+            break;
+        }
+    }
+    if g(hi) <= 0.0 {
+        return None;
+    }
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if g(mid) > 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+        if hi - lo <= 1e-9 * hi {
+            break;
+        }
+    }
+    Some(0.5 * (lo + hi))
+}
+
+/// The spikes of a histogram (see the module docs, 1.).
+fn spikes(h: &[u64], total: u64) -> Vec<usize> {
+    let n = h.len();
+    let min = SPIKE_MIN.max((SPIKE_SHARE * total as f64) as u64);
+    (0..n)
+        .filter(|&i| {
+            let c = h[i];
+            if c < min {
+                return false;
+            }
+            let near = [i.wrapping_sub(2), i.wrapping_sub(1), i + 1, i + 2]
+                .iter()
+                .filter(|&&j| j < n)
+                .map(|&j| h[j])
+                .max()
+                .unwrap_or(0);
+            c as f64 >= SPIKE_RATIO * near as f64
+        })
+        .collect()
+}
+
+/// The share of `joint`'s voxels in value bin `b` whose `|g|` lies below `t`, as a count
+/// (the bin straddling `t` counted by its geometric fraction).
+fn flat_count(joint: &JointHistogram, b: usize, t: f64) -> f64 {
+    let row = &joint.counts[b * G_BINS..(b + 1) * G_BINS];
+    let mut sum = 0.0;
+    for (k, &c) in row.iter().enumerate() {
+        if c == 0 {
+            continue;
+        }
+        let (lo, hi) = joint.g_range(k);
+        if hi <= t {
+            sum += c as f64;
+        } else if lo < t {
+            let f = if k == 0 {
+                t / hi
+            } else {
+                (t / lo).ln() / (hi / lo).ln()
+            };
+            sum += c as f64 * f.clamp(0.0, 1.0);
+        }
+    }
+    sum
+}
+
+/// The readings of one side: its value where it levelled off, if it did on a step — no
+/// ridge, `|g|` down to [`LEVEL_SHARE`] of the edge's, the value a voxel beyond and the
+/// rise above the surroundings across within [`LEVEL_BEYOND`] of the step's contrast
+/// (`other`: the other side's value).
+fn level(s: &brick::Side, g: f32, other: f32) -> Option<f64> {
+    let contrast = (s.value - other).abs();
+    let flat = (s.beyond - s.value).abs() <= LEVEL_BEYOND * contrast
+        && s.across.abs() <= LEVEL_BEYOND * contrast;
+    (s.ridge.is_none()
+        && s.stop != Stop::Capped
+        && s.gmag <= LEVEL_SHARE * g
+        && s.value.is_finite()
+        && flat)
+        .then_some(s.value as f64)
+}
+
+/// Steps 1–2 of the module docs, which the driver needs before the edges are sampled:
+/// the value bins kept (spikes left out where the data has noise), the spikes set aside,
+/// the gradient noise scale `a` and a voxel's noise deviation `s = a·√2·d`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prepared {
+    pub keep: Vec<bool>,
+    pub spikes: Vec<usize>,
+    pub a: f64,
+    pub noise: f64,
+    /// The 0.1 % and 99.9 % quantiles of the kept voxels' values.
+    pub span: (f64, f64),
+}
+
+pub fn prepare(joint: &JointHistogram, d: f64) -> Prepared {
+    let hist = joint.marginal();
+    let total = hist.total();
+    let n = hist.counts.len();
+    let width = hist.bin_width();
+    let spike_bins = spikes(&hist.counts, total);
+    let mut keep = vec![true; n];
+    for &b in &spike_bins {
+        keep[b] = false;
+    }
+    let noise_of = |keep: &[bool]| {
+        let mut c = [0u64; G_BINS];
+        for (b, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            for (o, v) in c
+                .iter_mut()
+                .zip(&joint.counts[b * G_BINS..(b + 1) * G_BINS])
+            {
+                *o += v;
+            }
+        }
+        joint.g_quantile(&c, 0.5) / MAXWELL_MEDIAN
+    };
+    let mut a = noise_of(&keep);
+    let noisy = a * std::f64::consts::SQRT_2 * d >= NOISY_BINS * width;
+    let mut set = Vec::new();
+    if noisy && !spike_bins.is_empty() && spike_bins.len() < n {
+        set = spike_bins;
+    } else {
+        keep.iter_mut().for_each(|k| *k = true);
+        a = noise_of(&keep);
+    }
+    let kept: Vec<f64> = hist
+        .counts
+        .iter()
+        .zip(&keep)
+        .map(|(&c, &k)| if k { c as f64 } else { 0.0 })
+        .collect();
+    let bins = Bins {
+        lo: hist.lo,
+        width,
+        n,
+    };
+    let span = if n > 0 {
+        (
+            quantile(&kept, bins, 0, n - 1, 0.001),
+            quantile(&kept, bins, 0, n - 1, 0.999),
+        )
+    } else {
+        (0.0, 0.0)
+    };
+    Prepared {
+        keep,
+        spikes: set,
+        a,
+        noise: a * std::f64::consts::SQRT_2 * d,
+        span,
+    }
+}
+
+/// The materials the evidence suggests (module docs).
+pub fn suggest(ev: &Evidence) -> Suggestions {
+    let joint = &ev.flatness;
+    let mut hist = joint.marginal();
+    let total = hist.total();
+    let mut out = Suggestions {
+        sigma: ev.sigma,
+        edges_sampled: ev.edges.len() as u64,
+        edge_every: ev.edge_every,
+        ..Suggestions::default()
+    };
+    if total == 0 || hist.counts.len() < 2 {
+        return out;
+    }
+    let bins = Bins {
+        lo: hist.lo,
+        width: hist.bin_width(),
+        n: hist.counts.len(),
+    };
+    let d = ev.d;
+
+    // 1–2. Spikes, and the noise of the rest.
+    let Prepared {
+        keep,
+        spikes: spikes_set,
+        a,
+        noise: s0,
+        ..
+    } = prepare(&ev.gradient, d);
+    out.noise = s0;
+    for &b in &spikes_set {
+        hist.counts[b] = 0;
+    }
+
+    // 3a. The step readings.
+    let mut readings = vec![0.0; bins.n];
+    let mut spike_edges = vec![0u64; bins.n];
+    let mut ridges: Vec<(f64, f64, f64)> = Vec::new();
+    let contrast_min = (STEP_CONTRAST * s0).max(3.0 * bins.width);
+    let near_spike = (2.0 * s0).max(2.0 * bins.width);
+    let mut step_sigmas: Vec<f64> = Vec::new();
+    let mut reading_list: Vec<(f64, f64)> = Vec::new();
+    let mut steps: Vec<(f64, f64)> = Vec::new();
+    for e in &ev.edges {
+        let [p, q] = &e.sides;
+        let lv = [level(p, e.g, q.value), level(q, e.g, p.value)];
+        for s in &e.sides {
+            if let Some(r) = s.ridge
+                && r.peak.is_finite()
+                && r.area.is_finite()
+                && r.base.is_finite()
+                && r.peak != 0.0
+            {
+                ridges.push((r.peak as f64, r.area as f64, r.base as f64));
+            }
+        }
+        if let Ok(r) = std::env::var("CTMESH_SUGGEST_RANGE") {
+            let r: Vec<f64> = r.split(',').map(|x| x.parse().unwrap()).collect();
+            for (k, x) in lv.iter().enumerate() {
+                if let Some(x) = x && *x >= r[0] && *x <= r[1] {
+                    let dims = [64u64, 64, 64];
+                    let c = crate::grid::global_coord(dims, e.index);
+                    eprintln!("reading {x:.0} at {c:?} g {} side {k} other {:?} sides {:?}", e.g, lv[1 - k], e.sides);
+                }
+            }
+        }
+        if let [Some(u), Some(v)] = lv
+            && (u - v).abs() >= contrast_min
+        {
+            let by_fill = [u, v].iter().any(|&x| {
+                spikes_set
+                    .iter()
+                    .any(|&b| (x - bins.centre(b as f64)).abs() <= near_spike)
+            });
+            if !by_fill && e.sigma.is_finite() && e.sigma > 0.0 {
+                step_sigmas.push(e.sigma as f64);
+            }
+            steps.push((u, v));
+            for x in [u, v] {
+                // A reading within the noise of a fill is the fill's (the interpolation
+                // across its cut mixes a little of the material beside it in).
+                match spikes_set
+                    .iter()
+                    .find(|&&b| (x - bins.centre(b as f64)).abs() <= near_spike)
+                {
+                    Some(&b) => spike_edges[b] += 1,
+                    None => readings[bins.of(x)] += 1.0,
+                }
+            }
+            for (x, sd) in [(u, p), (v, q)] {
+                if !spikes_set
+                    .iter()
+                    .any(|&b| (x - bins.centre(b as f64)).abs() <= near_spike)
+                {
+                    reading_list.push((x, (sd.beyond - sd.value).abs() as f64));
+                }
+            }
+        }
+    }
+    let h = (s0 / bins.width).max(1.0);
+    // The blur: the median of the step edges' own estimates, the fill's cut left out (the
+    // survey's where there are none).
+    let sigma = crate::stage::edges::estimate_sigma(&step_sigmas).or(ev.sigma);
+    out.sigma = sigma;
+
+    // 3b. The flat voxels: their flatness within a factor of the median (the noise's).
+    let flatness_of = |lo: usize, hi: usize| {
+        let mut c = [0u64; G_BINS];
+        for b in (lo..=hi).filter(|&b| keep[b]) {
+            for (o, v) in c
+                .iter_mut()
+                .zip(&joint.counts[b * G_BINS..(b + 1) * G_BINS])
+            {
+                *o += v;
+            }
+        }
+        joint.g_quantile(&c, 0.5)
+    };
+    let t_flat = (FLAT_NOISE * flatness_of(0, bins.n - 1)).max(joint.g_min);
+    let flat_at = |t: f64| -> Vec<f64> {
+        (0..bins.n)
+            .map(|b| if keep[b] { flat_count(joint, b, t) } else { 0.0 })
+            .collect()
+    };
+    let flat = flat_at(t_flat);
+    let flat_total: f64 = flat.iter().sum();
+
+    // 3c. Candidates from both.
+    let mut cands: Vec<Cand> = Vec::new();
+    let new_cand = |value: f64, spread: f64| Cand {
+        value,
+        spread,
+        readings: 0.0,
+        bulk: 0.0,
+        inside: 0.0,
+        q02: value,
+        q98: value,
+        thin: 0,
+        source: Source::Inside,
+        fraction: 0.0,
+        one_slab: None,
+        span: None,
+    };
+    let e_smooth = smooth(&readings, h);
+    let width_at = |s: &[f64], p: usize| -> f64 {
+        let half = 0.5 * s[p];
+        let left = (0..p).rev().find(|&i| s[i] < half).map_or(p, |i| p - i);
+        let right = (p + 1..s.len())
+            .find(|&i| s[i] < half)
+            .map_or(s.len() - 1 - p, |i| i - p);
+        (left.max(right).max(1) as f64 * bins.width / 1.1774).max(s0)
+    };
+    for p in peaks(&e_smooth) {
+        let (m, s, mass) =
+            local_stats(&readings, bins, bins.centre(p as f64), width_at(&e_smooth, p));
+        if mass >= MIN_READINGS {
+            let mut c = new_cand(m, s);
+            c.readings = mass;
+            cands.push(c);
+        }
+    }
+    let f_smooth = smooth(&flat, h);
+    for p in peaks(&f_smooth) {
+        let (m, s, mass) = local_stats(&flat, bins, bins.centre(p as f64), width_at(&f_smooth, p));
+        if mass >= MIN_INSIDE && mass >= MIN_BULK_SHARE * flat_total {
+            let mut c = new_cand(m, s);
+            c.bulk = mass;
+            cands.push(c);
+        }
+    }
+    cands.sort_by(|x, y| x.value.total_cmp(&y.value));
+    let dump = std::env::var("CTMESH_SUGGEST_DUMP").is_ok();
+    if dump {
+        eprintln!("s0 {s0} a {a} h {h} bw {}", bins.width);
+        for c in &cands {
+            eprintln!("cand {:.1} s {:.1} r {} bulk {}", c.value, c.spread, c.readings, c.bulk);
+        }
+    }
+    merge(&mut cands, None, &steps);
+
+    // 4. Each material's inside; candidates with no valley between them in the flat voxels
+    // (the threshold as loose as the weakest edge allows) are one material.
+    let sigma_phys = sigma.unwrap_or(1.0) * d;
+    for _ in 0..3 {
+        inside(&mut cands, joint, &keep, bins, t_flat, sigma_phys, &readings, &reading_list, h);
+        cands.sort_by(|x, y| x.value.total_cmp(&y.value));
+        // Neither an inside nor a surface: no material (a thin part's top, a junction).
+        cands.retain(|c| c.readings >= MIN_READINGS || c.inside >= MIN_INSIDE);
+        if dump {
+            for c in &cands {
+                eprintln!("  inside {:.1} s {:.1} r {} in {:.0} q {:.0}..{:.0} src {:?} span {:?}", c.value, c.spread, c.readings, c.inside, c.q02, c.q98, c.source, c.span);
+            }
+        }
+        let valleys = Valleys {
+            joint,
+            keep: &keep,
+            bins,
+            t_flat,
+            sigma_phys,
+            h,
+        };
+        merge(&mut cands, Some(&valleys), &steps);
+    }
+
+    // 5. Thin parts: a ridge on a material's flat (its foot) is explained by a material on
+    // its side that could raise it — a plate of that material and the ridge's area stands
+    // at least as high (a rod, a ball or a part beside another stands lower); the others
+    // are parts of a brighter material than any candidate, found where their inversion
+    // is well conditioned.
+    let mut implied = vec![0.0; bins.n];
+    let mut implied_list: Vec<(f64, f64)> = Vec::new();
+    let mut unknown = 0u64;
+    let mut unknown_peak: Vec<f64> = Vec::new();
+    if let Some(sig) = sigma.map(|s| s * d) {
+        for &(peak, area, base) in &ridges {
+            let sign = peak.signum();
+            let (p, ar) = (peak.abs(), area.abs());
+            let Some(k) = nearest(&cands, base) else {
+                break;
+            };
+            let foot = &cands[k];
+            if area * peak <= 0.0
+                || !keep[bins.of(base)]
+                || (base - foot.value).abs() > FOOT_SPREADS * foot.spread.max(s0)
+            {
+                continue;
+            }
+            let noise = foot.spread.max(s0);
+            let explained = cands
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| (c.value - base) * sign > 0.0)
+                .filter(|(_, c)| {
+                    // The material as far as it reads on the ridge's side (its drift).
+                    let reach = if sign > 0.0 { c.q98.max(c.value) } else { c.q02.min(c.value) };
+                    let dl = (reach - base).abs();
+                    let pj = dl * erf(ar / (2.0 * std::f64::consts::SQRT_2 * sig * dl));
+                    p <= (1.0 + EXPLAIN_SHARE) * pj + EXPLAIN_NOISE * noise
+                })
+                .min_by(|x, y| (x.1.value - base).abs().total_cmp(&(y.1.value - base).abs()))
+                .map(|(j, _)| j);
+            if let Some(j) = explained {
+                cands[j].thin += 1;
+                continue;
+            }
+            if sign < 0.0 {
+                // A dark band darker than every material: a streak more often than a gap.
+                continue;
+            }
+            let lo = ridge_contrast(p * (1.0 - RIDGE_PRECISION), ar, sig);
+            let hi = ridge_contrast(p * (1.0 + RIDGE_PRECISION), ar, sig);
+            match (ridge_contrast(p, ar, sig), lo, hi) {
+                (Some(dl), Some(l), Some(u)) if u / l <= WELL_CONDITIONED => {
+                    let v = base + dl;
+                    implied[bins.of(v)] += 1.0;
+                    implied_list.push((v, noise));
+                }
+                _ => {
+                    unknown += 1;
+                    unknown_peak.push(base + p);
+                }
+            }
+        }
+    }
+    let mut thin_made = false;
+    if implied_list.len() as f64 >= MIN_THIN {
+        let smoothed = smooth(&implied, h.max(0.01 * (bins.n as f64)));
+        // Beyond every candidate's reach (its drift and noise): else it is that one's.
+        let top = cands
+            .iter()
+            .map(|c| c.q98.max(c.value) + MERGE_SPREADS * c.spread)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut made: Vec<f64> = Vec::new();
+        for p in peaks(&smoothed) {
+            let v0 = bins.centre(p as f64);
+            let (m, s, mass) = local_stats(&implied, bins, v0, (0.05 * v0.abs()).max(s0));
+            if mass >= MIN_THIN && m > top && made.iter().all(|&v| (v - m).abs() > MERGE_SPREADS * s) {
+                made.push(m);
+                let noise = implied_list
+                    .iter()
+                    .min_by(|x, y| (x.0 - m).abs().total_cmp(&(y.0 - m).abs()))
+                    .map_or(s0, |x| x.1);
+                let mut c = new_cand(m, noise.max(s));
+                c.thin = mass as u64;
+                c.source = Source::Thin;
+                cands.push(c);
+                thin_made = true;
+            }
+        }
+        cands.sort_by(|x, y| x.value.total_cmp(&y.value));
+    }
+    let explained: u64 = cands.iter().map(|c| c.thin).sum();
+    if unknown as f64 >= MIN_THIN
+        && !thin_made
+        && unknown as f64 >= UNKNOWN_SHARE * (explained + unknown) as f64
+    {
+        unknown_peak.sort_by(f64::total_cmp);
+        let top = unknown_peak[unknown_peak.len() * 9 / 10];
+        out.notes.push(format!(
+            "{unknown} sampled ridges of parts thinner than the blur ({:.2} voxels) are no material suggested: such a part shows only its area, not its value; its material reads above {} (add it with -m if it is one)",
+            sigma.unwrap_or(0.0),
+            fmt_num(top)
+        ));
+    }
+
+    if dump {
+        for c in &cands {
+            eprintln!("final {:.1} s {:.1} r {} in {} thin {} src {:?}", c.value, c.spread, c.readings, c.inside, c.thin, c.source);
+        }
+    }
+    // The ranges and slabs of every candidate, for the fractions and the band test.
+    ranges(&mut cands, &hist, total as f64, &ev.slabs, bins, &spikes_set);
+
+    // 6. Artefacts.
+    for &b in &spikes_set {
+        let v = bins.centre(b as f64);
+        let edges = spike_edges[b];
+        let surface = if edges > 0 {
+            format!(", beside {edges} sampled edges")
+        } else {
+            String::new()
+        };
+        out.set_aside.push(SetAside {
+            value: v,
+            voxels: joint.counts[b * G_BINS..(b + 1) * G_BINS].iter().sum(),
+            edges,
+            reason: format!(
+                "one repeated value, narrower than the noise ({}){surface}: a fill or clipped value, no material",
+                fmt_num(s0)
+            ),
+        });
+    }
+    let limits = ev.dtype.limits();
+    let mut kept: Vec<Cand> = Vec::new();
+    for c in cands {
+        let surface = c.readings >= MIN_READINGS || c.thin as f64 >= MIN_THIN;
+        let pin = (c.spread + bins.width).max(2.0 * bins.width);
+        let pinned_at = [Some(0.0), limits.map(|l| l.0), limits.map(|l| l.1)]
+            .into_iter()
+            .flatten()
+            .find(|&l| (c.value - l).abs() <= pin);
+        let voxels = (c.fraction * total as f64).round() as u64;
+        if let Some(l) = pinned_at
+            && !surface
+        {
+            out.set_aside.push(SetAside {
+                value: c.value,
+                voxels,
+                edges: c.readings as u64,
+                reason: format!("pinned at {} with no surface around it", fmt_num(l)),
+            });
+            continue;
+        }
+        if let Some((slab, share)) = c.one_slab
+            && !surface
+            && ev.slabs.len() >= 3
+        {
+            let z0 = slab as u64 * ev.slab_height;
+            out.set_aside.push(SetAside {
+                value: c.value,
+                voxels,
+                edges: c.readings as u64,
+                reason: format!(
+                    "no surface, and {:.0} % of its voxels in one slab (z {}..{}): a band, such as a cone-beam artefact's",
+                    100.0 * share,
+                    z0,
+                    z0 + ev.slab_height
+                ),
+            });
+            continue;
+        }
+        if c.readings < MIN_READINGS && c.inside < MIN_INSIDE && c.source != Source::Thin {
+            continue;
+        }
+        kept.push(c);
+    }
+    // The best supported, if too many.
+    if kept.len() > MAX_MATERIALS {
+        let tr: f64 = kept.iter().map(|c| c.readings).sum::<f64>().max(1.0);
+        let score = |c: &Cand| c.readings / tr + c.fraction + c.thin as f64 / tr;
+        kept.sort_by(|x, y| score(y).total_cmp(&score(x)));
+        kept.truncate(MAX_MATERIALS);
+        kept.sort_by(|x, y| x.value.total_cmp(&y.value));
+    }
+
+    // 7. Tolerances and names.
+    let values: Vec<f64> = kept.iter().map(|c| c.value).collect();
+    out.materials = kept
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let gap = values
+                .iter()
+                .enumerate()
+                .filter(|&(j, _)| j != k)
+                .map(|(_, v)| (v - c.value).abs())
+                .fold(f64::INFINITY, f64::min);
+            let mut tol = (3.0 * c.spread).max(0.5 * (c.q98 - c.q02));
+            if c.source == Source::Thin {
+                tol = tol.max(0.1 * gap);
+            }
+            if gap.is_finite() {
+                tol = tol.min(TOL_MAX_GAP * gap).max(TOL_MIN_GAP * gap);
+            }
+            let tol = tol.max(bins.width).max(f64::MIN_POSITIVE);
+            Suggestion {
+                name: if k == 0 {
+                    "air".to_string()
+                } else {
+                    format!("material{k}")
+                },
+                value: c.value,
+                tol,
+                fraction: c.fraction,
+                spread: c.spread,
+                voxels: c.inside.round() as u64,
+                edges: c.readings.round() as u64,
+                thin: c.thin,
+                source: c.source,
+            }
+        })
+        .collect();
+    out
+}
+
+/// The candidate whose range holds `v` (nearest in units of spread).
+fn nearest(cands: &[Cand], v: f64) -> Option<usize> {
+    (0..cands.len()).min_by(|&x, &y| {
+        let d = |c: &Cand| (v - c.value).abs() / c.spread.max(f64::MIN_POSITIVE);
+        d(&cands[x]).total_cmp(&d(&cands[y]))
+    })
+}
+
+/// How [`merge`] tells one material from two: the flat voxels' density between them.
+struct Valleys<'a> {
+    joint: &'a JointHistogram,
+    keep: &'a [bool],
+    bins: Bins,
+    /// The flatness threshold of the volume's noise.
+    t_flat: f64,
+    sigma_phys: f64,
+    /// Smoothing, bins.
+    h: f64,
+}
+
+impl Valleys<'_> {
+    /// Whether values `a < b` are one material whose value drifts: its flat voxels fill the
+    /// middle of `[a, b]` (everywhere at least [`VALLEY`] of their density at the lower
+    /// end, itself at least [`MIN_VALLEY_DENSITY`]), flat meaning below [`DRIFT_GRADIENT`]
+    /// of the gradient maximum an edge between `a` and `b` would have. Across an edge the
+    /// values in the middle lie within a blur width of it, where `|g|` is above that, so
+    /// two materials always show a valley; a drift (cupping) is wider than any edge.
+    fn none_between(&self, a: f64, b: f64) -> bool {
+        let bins = self.bins;
+        let t = (DRIFT_GRADIENT * (b - a) / (self.sigma_phys * SQRT_2PI)).max(self.t_flat);
+        let r = (4.0 * self.h).ceil() as usize;
+        let (i, j) = (bins.of(a), bins.of(b));
+        let (lo, hi) = (i.saturating_sub(r), (j + r).min(bins.n - 1));
+        let f: Vec<f64> = (lo..=hi)
+            .map(|k| {
+                if self.keep[k] {
+                    flat_count(self.joint, k, t)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let f = smooth(&f, self.h);
+        let (i, j) = (i - lo, j - lo);
+        let ends = f[i].min(f[j]);
+        let band = (j - i) / 5;
+        let valley = f[i + band..=j - band]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        ends >= MIN_VALLEY_DENSITY && valley >= VALLEY * ends
+    }
+}
+
+/// Merges neighbours that are one material: closer than [`MERGE_SPREADS`] of the smaller
+/// spread; or with no valley between them in the flat voxels ([`Valleys`]: one material
+/// whose value drifts, as cupping makes it, reads differently at its surfaces and inside);
+/// or, once the insides are known, never touching (fewer than [`MIN_READINGS`] step edges
+/// between them), closer than [`NEAR_SHARE`] of their contrast to the others, and one of
+/// them without an inside or without a surface of its own (parts of one material that read
+/// differently: a ball and a pin of steel in aluminium, a part's surface that beam
+/// hardening reads higher than its inside; two such materials that never touch are taken
+/// for one). The better supported keeps its value, or for parts the readings' median over
+/// both; the supports add up.
+fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)]) {
+    let score = |c: &Cand| c.readings.max(1.0).ln() + (c.bulk + c.inside).max(1.0).ln();
+    let window = |c: &Cand| {
+        let (lo, hi) = c.span.unwrap_or((c.value, c.value));
+        (lo - WINDOW_SPREADS * c.spread, hi + WINDOW_SPREADS * c.spread)
+    };
+    let mut k = 0;
+    while k + 1 < cands.len() {
+        let (a, b) = (&cands[k], &cands[k + 1]);
+        let close = (b.value - a.value).abs() < MERGE_SPREADS * a.spread.min(b.spread);
+        let drift = !close && valleys.is_some_and(|v| v.none_between(a.value, b.value));
+        let weak = |c: &Cand| c.inside < MIN_INSIDE || c.readings < MIN_READINGS;
+        let parts = !close && !drift && valleys.is_some() && (weak(a) || weak(b)) && {
+            let outer = [
+                k.checked_sub(1).map(|j| a.value - cands[j].value),
+                cands.get(k + 2).map(|c| c.value - b.value),
+            ]
+            .into_iter()
+            .flatten()
+            .fold(f64::INFINITY, f64::min);
+            let (wa, wb) = (window(a), window(b));
+            let inside = |x: f64, w: (f64, f64)| x >= w.0 && x <= w.1;
+            let touching = steps
+                .iter()
+                .filter(|&&(u, v)| {
+                    (inside(u, wa) && inside(v, wb)) || (inside(v, wa) && inside(u, wb))
+                })
+                .count() as f64;
+            if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
+                eprintln!("  parts? {:.0} {:.0}: outer {outer:.0} touching {touching}", a.value, b.value);
+            }
+            outer.is_finite() && b.value - a.value <= NEAR_SHARE * outer && touching < MIN_READINGS
+        };
+        if close || drift || parts {
+            let (keep, other) = if score(a) >= score(b) {
+                (k, k + 1)
+            } else {
+                (k + 1, k)
+            };
+            let o = cands[other].clone();
+            let c = &mut cands[keep];
+            if parts {
+                let (wa, wb) = (c.span.unwrap_or((c.value, c.value)), o.span.unwrap_or((o.value, o.value)));
+                c.span = Some((wa.0.min(wb.0), wa.1.max(wb.1)));
+            }
+            c.readings += o.readings;
+            c.bulk += o.bulk;
+            c.spread = c.spread.max(o.spread);
+            c.thin += o.thin;
+            cands.remove(other);
+        } else {
+            k += 1;
+        }
+    }
+}
+
+/// The split between two neighbouring candidates: where their distances in units of their
+/// spreads are equal.
+fn split(a: &Cand, b: &Cand) -> f64 {
+    let (sa, sb) = (a.spread.max(f64::MIN_POSITIVE), b.spread.max(f64::MIN_POSITIVE));
+    (a.value * sb + b.value * sa) / (sa + sb)
+}
+
+/// Step 4 of the module docs: each candidate's inside, value and spread.
+fn inside(
+    cands: &mut [Cand],
+    joint: &JointHistogram,
+    keep: &[bool],
+    bins: Bins,
+    t_flat: f64,
+    sigma_phys: f64,
+    readings: &[f64],
+    reading_list: &[(f64, f64)],
+    h: f64,
+) {
+    let n = cands.len();
+    let snapshot: Vec<Cand> = cands.to_vec();
+    for (k, c) in cands.iter_mut().enumerate() {
+        let lo = if k > 0 {
+            split(&snapshot[k - 1], &snapshot[k])
+        } else {
+            f64::NEG_INFINITY
+        };
+        let hi = if k + 1 < n {
+            split(&snapshot[k], &snapshot[k + 1])
+        } else {
+            f64::INFINITY
+        };
+        let gap = [k.checked_sub(1), (k + 1 < n).then_some(k + 1)]
+            .into_iter()
+            .flatten()
+            .map(|j| (snapshot[j].value - c.value).abs())
+            .fold(f64::INFINITY, f64::min);
+        let (b_lo, b_hi) = (
+            bins.of(lo.max(bins.lo)),
+            bins.of(hi.min(bins.lo + bins.n as f64 * bins.width)),
+        );
+        // Its own gradient noise: the voxels at its value.
+        let w = (2.0 * c.spread).min(0.25 * gap);
+        let (v_lo, v_hi) = (bins.of((c.value - w).max(lo)), bins.of((c.value + w).min(hi)));
+        let mut g = [0u64; G_BINS];
+        for b in (v_lo..=v_hi).filter(|&b| keep[b]) {
+            for (o, v) in g
+                .iter_mut()
+                .zip(&joint.counts[b * G_BINS..(b + 1) * G_BINS])
+            {
+                *o += v;
+            }
+        }
+        // The lower quartile: the voxels at its value that lie inside it are the flattest
+        // (those on its edges are not); ×1.25 is a noise's median. Not beyond a share of
+        // its weakest edge's gradient maximum, whose partial volume would shift it.
+        let mut t = (FLAT_NOISE * NOISE_Q25 * joint.g_quantile(&g, 0.25)).max(t_flat);
+        if gap.is_finite() {
+            let edge = gap / (sigma_phys * SQRT_2PI);
+            t = t.min(FLAT_CAP * edge).max(FLAT_EDGE * edge).max(t_flat.min(FLAT_CAP * edge));
+        }
+        let t = t.max(joint.g_min);
+        if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
+            eprintln!("    T {:.0}: q25 {:.0} edge {:.0}", t, joint.g_quantile(&g, 0.25), gap / (sigma_phys * SQRT_2PI));
+        }
+        let counts: Vec<f64> = (0..bins.n)
+            .map(|b| {
+                if b >= b_lo && b <= b_hi && keep[b] {
+                    flat_count(joint, b, t)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        // The inside is the voxels of its peak (within the window of its spread): flat
+        // voxels elsewhere in its range are another's tail.
+        let peak = peak_near(&counts, bins, c.value, 2.0 * c.spread, h)
+            .map(|(p, width)| local_stats(&counts, bins, bins.centre(p as f64), width));
+        c.inside = peak.map_or(0.0, |p| p.2);
+        if let Some((m, s, mass)) = peak
+            && mass >= MIN_INSIDE
+        {
+            // The quantiles within its drift's reach (beyond, the tails are edges').
+            let (w_lo, w_hi) = (
+                bins.of((m - DRIFT_SPREADS * s).max(lo)).max(b_lo),
+                bins.of((m + DRIFT_SPREADS * s).min(hi)).min(b_hi),
+            );
+            c.q02 = quantile(&counts, bins, w_lo, w_hi, 0.02);
+            c.q98 = quantile(&counts, bins, w_lo, w_hi, 0.98);
+            c.value = m;
+            c.spread = s;
+            c.source = Source::Inside;
+        } else if c.source != Source::Thin {
+            let (r_lo, r_hi) = (bins.of(lo.max(bins.lo)), b_hi);
+            let r: f64 = readings[r_lo..=r_hi].iter().sum();
+            if r >= MIN_READINGS
+                && let Some((p, width)) = peak_near(readings, bins, c.value, 2.0 * c.spread, h)
+            {
+                let (m, s, mass) = match c.span {
+                    // Parts of one material: the median over all of them.
+                    Some((a, b)) => {
+                        let (wa, wb) = (
+                            bins.of(a - WINDOW_SPREADS * c.spread),
+                            bins.of(b + WINDOW_SPREADS * c.spread),
+                        );
+                        let m = quantile(readings, bins, wa, wb, 0.5);
+                        (m, c.spread.max(0.5 * (b - a)), readings[wa..=wb].iter().sum())
+                    }
+                    None => local_stats(readings, bins, bins.centre(p as f64), width),
+                };
+                // A part's plateau spreads as its noise, which the readings' own steps
+                // to the value a voxel beyond show; readings that spread far wider are
+                // thin parts' tops or junctions of different values, no material.
+                let w = WINDOW_SPREADS * s;
+                let mut dev: Vec<f64> = reading_list
+                    .iter()
+                    .filter(|r| (r.0 - m).abs() <= w)
+                    .map(|r| r.1)
+                    .collect();
+                dev.sort_by(f64::total_cmp);
+                let local = dev
+                    .get(dev.len() / 2)
+                    .map_or(0.0, |d| 1.4826 * d / std::f64::consts::SQRT_2);
+                if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
+                    eprintln!("    edges {m:.0}: spread {s:.0} local {local:.0} n {}", dev.len());
+                }
+                if s <= TIGHT_READINGS * local.max(bins.width) {
+                    c.value = m;
+                    c.spread = s;
+                    c.readings = c.readings.max(mass);
+                    c.q02 = quantile(readings, bins, r_lo, r_hi, 0.02).max(m - 3.0 * s);
+                    c.q98 = quantile(readings, bins, r_lo, r_hi, 0.98).min(m + 3.0 * s);
+                    c.source = Source::Edges;
+                } else {
+                    c.readings = 0.0;
+                    c.bulk = 0.0;
+                }
+            }
+        }
+    }
+}
+
+/// Each candidate's share of the voxels in its range, and its fullest slab's share.
+fn ranges(
+    cands: &mut [Cand],
+    hist: &Histogram,
+    total: f64,
+    slabs: &[Vec<u64>],
+    bins: Bins,
+    spikes: &[usize],
+) {
+    let n = cands.len();
+    let snapshot: Vec<Cand> = cands.to_vec();
+    for (k, c) in cands.iter_mut().enumerate() {
+        let lo = if k > 0 {
+            bins.of(split(&snapshot[k - 1], &snapshot[k])) + 1
+        } else {
+            0
+        };
+        let hi = if k + 1 < n {
+            bins.of(split(&snapshot[k], &snapshot[k + 1]))
+        } else {
+            bins.n - 1
+        };
+        if lo > hi {
+            continue;
+        }
+        let in_range = |counts: &[u64]| -> f64 {
+            (lo..=hi)
+                .filter(|b| !spikes.contains(b))
+                .map(|b| counts[b] as f64)
+                .sum()
+        };
+        let mine = in_range(&hist.counts);
+        c.fraction = if total > 0.0 { mine / total } else { 0.0 };
+        if mine > 0.0 {
+            c.one_slab = slabs
+                .iter()
+                .enumerate()
+                .map(|(s, counts)| (s, in_range(counts) / mine))
+                .filter(|x| x.1 >= ONE_SLAB_SHARE)
+                .max_by(|x, y| x.1.total_cmp(&y.1));
+        }
+    }
+}
