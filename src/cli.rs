@@ -260,7 +260,9 @@ pub struct MaterialArgs {
     #[arg(short = 'm', long = "material", value_name = "NAME=VALUE+-TOL")]
     pub materials: Vec<String>,
     /// Materials from a TOML file ([[material]] with name, value, tol); they come before any -m.
-    #[arg(long = "materials", value_name = "FILE.toml")]
+    /// For extract, the word auto: the materials ctmesh info suggests for the volume (the -m
+    /// flags used are printed, to repeat the run).
+    #[arg(long = "materials", value_name = "FILE.toml|auto")]
     pub materials_file: Option<PathBuf>,
 }
 

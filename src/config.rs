@@ -255,6 +255,9 @@ pub struct ExtractConfig {
     pub materials: Vec<Material>,
     /// Not errors: overlapping material ranges.
     pub warnings: Vec<String>,
+    /// `--materials auto`: `materials` are to be suggested from the volume
+    /// ([`crate::commands::extract::suggest_materials`]) before the job runs.
+    pub auto_materials: bool,
     pub output: Option<(PathBuf, MeshFormat)>,
     pub ascii: bool,
     /// `--colors`: a PLY with the material pair's colour per face.
@@ -337,6 +340,17 @@ fn stl_materials(list: &str, materials: &[Material]) -> Result<Vec<u8>, ConfigEr
 
 /// The materials of `-m` flags and `--materials FILE.toml`, the file's first; not yet
 /// validated (see [`materials::validate`]).
+/// `--materials auto`: the materials `ctmesh info` suggests ([`crate::suggest`]), found by
+/// `extract` on the volume before the job. The literal word; a file named so is `./auto`.
+pub const AUTO: &str = "auto";
+
+/// Whether `--materials` is [`AUTO`].
+pub fn auto_materials(m: &MaterialArgs) -> bool {
+    m.materials_file.as_deref() == Some(std::path::Path::new(AUTO))
+}
+
+/// The materials of `-m` flags and `--materials FILE.toml` (not [`AUTO`]: see
+/// [`auto_materials`]).
 pub fn read_materials(m: &MaterialArgs) -> anyhow::Result<Vec<Material>> {
     let mut ms = match &m.materials_file {
         Some(p) => materials::read_file(p)?,
@@ -420,8 +434,21 @@ impl ExtractConfig {
         run: RunConfig,
     ) -> anyhow::Result<ExtractConfig> {
         let open = open_options(input)?;
-        let ms = read_materials(materials)?;
-        let warnings = materials::validate(&ms)?;
+        let auto = auto_materials(materials);
+        let (ms, warnings) = if auto {
+            if !materials.materials.is_empty() {
+                return Err(flag_error(
+                    "--materials",
+                    "auto takes no -m flags: give either --materials auto or the -m flags",
+                )
+                .into());
+            }
+            (Vec::new(), Vec::new())
+        } else {
+            let ms = read_materials(materials)?;
+            let warnings = materials::validate(&ms)?;
+            (ms, warnings)
+        };
         let positive = |flag: &str, v: Option<f64>, max: f64| -> Result<Option<f64>, ConfigError> {
             match v {
                 Some(x) if !(x.is_finite() && x > 0.0 && x <= max) => Err(flag_error(
@@ -453,6 +480,7 @@ impl ExtractConfig {
             run,
             materials: ms,
             warnings,
+            auto_materials: auto,
             output: None,
             ascii: false,
             colors: false,

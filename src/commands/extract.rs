@@ -18,9 +18,13 @@ use crate::volume::writer::NrrdBrickWriter;
 use crate::volume::{self, Volume};
 
 pub fn run(args: &ExtractArgs) -> Result<()> {
-    let cfg = ExtractConfig::from_args(args)?;
+    let mut cfg = ExtractConfig::from_args(args)?;
     let vol = volume::open(&cfg.input, &cfg.open)?;
     let driver = cfg.run.driver()?;
+    if cfg.auto_materials {
+        let flags = suggest_materials(&mut cfg, &vol, &driver)?;
+        crate::commands::write_stdout(format!("{flags}\n").as_bytes()).context("stdout")?;
+    }
     for w in &cfg.warnings {
         eprintln!("ctmesh: warning: {w}");
     }
@@ -52,6 +56,42 @@ pub fn run(args: &ExtractArgs) -> Result<()> {
         }
         r => r,
     }
+}
+
+/// `--materials auto`: the materials the volume suggests ([`crate::pipeline::info`]) become
+/// the job's, as if given with `-m`; returns those flags, one line. Fewer than two is an
+/// error that names what was found.
+pub fn suggest_materials(
+    cfg: &mut ExtractConfig,
+    vol: &dyn Volume,
+    driver: &crate::pipeline::Driver,
+) -> Result<String> {
+    let a = crate::pipeline::info::analyse(vol, driver, cfg.run.brick);
+    let s = a.suggestions;
+    if s.materials.len() < 2 {
+        let found = match s.materials.first() {
+            Some(m) => format!("only {}", m.flag()),
+            None => "none".to_string(),
+        };
+        return Err(crate::config::flag_error(
+            "--materials",
+            format!(
+                "auto: {} suggests fewer than two materials ({found}); give them with -m NAME=VALUE+-TOL (see ctmesh info)",
+                cfg.input.display()
+            ),
+        )
+        .into());
+    }
+    cfg.materials = s.to_materials();
+    cfg.warnings = crate::materials::validate(&cfg.materials)?;
+    driver.progress().message(&format!(
+        "--materials auto: {} materials suggested from the edges and the histogram (blur {}, noise {}); the run is repeated exactly with the -m flags printed",
+        s.materials.len(),
+        s.sigma
+            .map_or("-".to_string(), |x| format!("{x:.2} voxels")),
+        crate::stats::fmt_num(s.noise)
+    ));
+    Ok(s.flags())
 }
 
 fn run_job(

@@ -42,6 +42,10 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Report 
 /// one is enough: a band needs no partner).
 fn given_materials(args: &InfoArgs) -> Result<Vec<Material>> {
     let m = &args.pictures.materials;
+    if crate::config::auto_materials(m) && m.materials.is_empty() {
+        // The suggested ones: what the picture shows without -m.
+        return Ok(Vec::new());
+    }
     let ms = read_materials(m)?;
     if !ms.is_empty() && args.pictures.histogram.is_none() {
         let flag = if m.materials.is_empty() {

@@ -33,12 +33,20 @@ pub const MIN_SLAB: u64 = 4;
 
 /// The job settings the extract phases need, checked exactly as `extract` checks them.
 fn extract_config(args: &SliceArgs) -> Result<ExtractConfig> {
-    ExtractConfig::for_phases(
+    let cfg = ExtractConfig::for_phases(
         &args.input,
         &args.materials,
         &args.tuning,
         RunConfig::from_args(&args.run)?,
-    )
+    )?;
+    if cfg.auto_materials {
+        return Err(crate::config::flag_error(
+            "--materials",
+            "auto is for ctmesh extract; give the -m flags (ctmesh info suggests them)",
+        )
+        .into());
+    }
+    Ok(cfg)
 }
 
 fn check_ply(flag: &str, p: &std::path::Path) -> Result<(), PictureError> {

@@ -179,8 +179,10 @@ const SPIKE_RATIO: f64 = 10.0;
 /// ... and at least this share of the voxels (and [`SPIKE_MIN`] voxels).
 const SPIKE_SHARE: f64 = 1e-3;
 const SPIKE_MIN: u64 = 50;
-/// The data has noise (and a spike is narrower than it) when `s` is at least this many bins.
+/// The data has noise (and a spike is narrower than it) when `s` is at least this many bins
+/// and the spikes hold less than this share of the voxels.
 const NOISY_BINS: f64 = 2.0;
+const NOISY_SPIKES: f64 = 0.5;
 /// Step edges count when their two readings differ by this many noise deviations.
 const STEP_CONTRAST: f64 = 6.0;
 /// A side has levelled off when its `|g|` is down to this share of the edge's.
@@ -193,6 +195,8 @@ pub const MIN_READINGS: f64 = 24.0;
 pub const MIN_BULK_SHARE: f64 = 0.002;
 /// A material's value comes from its inside when that has this many voxels.
 pub const MIN_INSIDE: f64 = 64.0;
+/// In noise-free data, spreads count as at least this share of the values' span.
+const NOISE_FREE_SPREAD: f64 = 0.03;
 /// Candidates closer than this many of their spreads are one material.
 pub const MERGE_SPREADS: f64 = 3.0;
 /// Peaks lower than this share of a higher neighbour's, above the valley between, are its
@@ -520,6 +524,8 @@ pub struct Prepared {
     pub spikes: Vec<usize>,
     pub a: f64,
     pub noise: f64,
+    /// Whether the data has noise (wider than two bins, the spikes a minority).
+    pub noisy: bool,
     /// The 0.1 % and 99.9 % quantiles of the kept voxels' values.
     pub span: (f64, f64),
 }
@@ -547,7 +553,11 @@ pub fn prepare(joint: &JointHistogram, d: f64) -> Prepared {
         joint.g_quantile(&c, 0.5) / MAXWELL_MEDIAN
     };
     let mut a = noise_of(&keep);
-    let noisy = a * std::f64::consts::SQRT_2 * d >= NOISY_BINS * width;
+    // Noisy data: the voxels that are no spike (most of them) spread wider than two bins.
+    // In noise-free data every material is a spike and the rest are its surfaces.
+    let in_spikes: u64 = spike_bins.iter().map(|&b| hist.counts[b]).sum();
+    let noisy = a * std::f64::consts::SQRT_2 * d >= NOISY_BINS * width
+        && (in_spikes as f64) < NOISY_SPIKES * total as f64;
     let mut set = Vec::new();
     if noisy && !spike_bins.is_empty() && spike_bins.len() < n {
         set = spike_bins;
@@ -579,6 +589,7 @@ pub fn prepare(joint: &JointHistogram, d: f64) -> Prepared {
         spikes: set,
         a,
         noise: a * std::f64::consts::SQRT_2 * d,
+        noisy,
         span,
     }
 }
@@ -610,8 +621,16 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         spikes: spikes_set,
         a,
         noise: s0,
-        ..
+        noisy,
+        span,
     } = prepare(&ev.gradient, d);
+    // Noise-free data (a phantom) has no noise to tell a drift from two materials by: its
+    // materials are taken to lie at least a few per cent of the values' span apart.
+    let min_spread = if noisy {
+        0.0
+    } else {
+        NOISE_FREE_SPREAD * (span.1 - span.0)
+    };
     out.noise = s0;
     for &b in &spikes_set {
         hist.counts[b] = 0;
@@ -761,7 +780,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             eprintln!("cand {:.1} s {:.1} r {} bulk {}", c.value, c.spread, c.readings, c.bulk);
         }
     }
-    merge(&mut cands, None, &steps);
+    merge(&mut cands, None, &steps, min_spread);
 
     // 4. Each material's inside; candidates with no valley between them in the flat voxels
     // (the threshold as loose as the weakest edge allows) are one material.
@@ -784,7 +803,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             sigma_phys,
             h,
         };
-        merge(&mut cands, Some(&valleys), &steps);
+        merge(&mut cands, Some(&valleys), &steps, min_spread);
     }
 
     // 5. Thin parts: a ridge on a material's flat (its foot) is explained by a material on
@@ -1072,7 +1091,7 @@ impl Valleys<'_> {
 /// hardening reads higher than its inside; two such materials that never touch are taken
 /// for one). The better supported keeps its value, or for parts the readings' median over
 /// both; the supports add up.
-fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)]) {
+fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)], min_spread: f64) {
     let score = |c: &Cand| c.readings.max(1.0).ln() + (c.bulk + c.inside).max(1.0).ln();
     let window = |c: &Cand| {
         let (lo, hi) = c.span.unwrap_or((c.value, c.value));
@@ -1081,7 +1100,10 @@ fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)])
     let mut k = 0;
     while k + 1 < cands.len() {
         let (a, b) = (&cands[k], &cands[k + 1]);
-        let close = (b.value - a.value).abs() < MERGE_SPREADS * a.spread.min(b.spread);
+        let close =
+            (b.value - a.value).abs() < MERGE_SPREADS * a.spread.min(b.spread).max(min_spread);
+        // Beyond each other's noise: parts of one material, its value over both.
+        let apart = (b.value - a.value).abs() >= MERGE_SPREADS * a.spread.min(b.spread);
         let drift = !close && valleys.is_some_and(|v| v.none_between(a.value, b.value));
         let weak = |c: &Cand| c.inside < MIN_INSIDE || c.readings < MIN_READINGS;
         let parts = !close && !drift && valleys.is_some() && (weak(a) || weak(b)) && {
@@ -1113,7 +1135,7 @@ fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)])
             };
             let o = cands[other].clone();
             let c = &mut cands[keep];
-            if parts {
+            if parts || (close && apart) {
                 let (wa, wb) = (c.span.unwrap_or((c.value, c.value)), o.span.unwrap_or((o.value, o.value)));
                 c.span = Some((wa.0.min(wb.0), wa.1.max(wb.1)));
             }
