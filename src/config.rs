@@ -340,8 +340,6 @@ fn stl_materials(list: &str, materials: &[Material]) -> Result<Vec<u8>, ConfigEr
     Ok(out)
 }
 
-/// The materials of `-m` flags and `--materials FILE.toml`, the file's first; not yet
-/// validated (see [`materials::validate`]).
 /// `--materials auto`: the materials `ctmesh info` suggests ([`crate::suggest`]), found by
 /// `extract` on the volume before the job. The literal word; a file named so is `./auto`.
 pub const AUTO: &str = "auto";
@@ -352,7 +350,7 @@ pub fn auto_materials(m: &MaterialArgs) -> bool {
 }
 
 /// The materials of `-m` flags and `--materials FILE.toml` (not [`AUTO`]: see
-/// [`auto_materials`]).
+/// [`auto_materials`]), the file's first; not yet validated (see [`materials::validate`]).
 pub fn read_materials(m: &MaterialArgs) -> anyhow::Result<Vec<Material>> {
     let mut ms = match &m.materials_file {
         Some(p) => materials::read_file(p)?,

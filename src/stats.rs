@@ -150,6 +150,12 @@ impl Histogram {
 }
 
 /// Rounds to a readable number of significant digits for a flag.
+/// `v` as [`fmt_num`] prints it (four significant digits, whole numbers from 1000).
+pub fn round_num(v: f64) -> f64 {
+    fmt_num(v).parse().unwrap_or(v)
+}
+
+/// `v` with four significant digits (whole numbers from 1000), trailing zeros trimmed.
 pub fn fmt_num(v: f64) -> String {
     if v == 0.0 || !v.is_finite() {
         return format!("{v}");

@@ -107,7 +107,11 @@ pub fn analyse(volume: &dyn Volume, driver: &Driver, brick: [u64; 3]) -> Analysi
 
     // 3–4. The blur, and the edges with both their sides.
     let (sigma, edges, every) = if t_edge > 0.0 && t_edge.is_finite() {
-        edge_evidence(volume, driver, brick, &gradient, &prep, t_edge).unwrap_or((None, Vec::new(), 1))
+        edge_evidence(volume, driver, brick, &gradient, &prep, t_edge).unwrap_or((
+            None,
+            Vec::new(),
+            1,
+        ))
     } else {
         (None, Vec::new(), 1)
     };
@@ -246,13 +250,6 @@ fn blur_of(profiles: &mut [BlurProfile], spacing: [f64; 3], driver: &Driver) -> 
     let mut g: Vec<f32> = samples.iter().map(|s| s.g).collect();
     g.sort_by(f32::total_cmp);
     let strong = BLUR_STRONG * g[(g.len() * 9 / 10).min(g.len() - 1)];
-    if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
-        for f in [0.0f32, 0.1, 0.25, 0.5, 0.75] {
-            let t = f * g[(g.len() * 9 / 10).min(g.len() - 1)];
-            let sig: Vec<f64> = samples.iter().filter(|s| s.g >= t).map(|s| s.sigma as f64).collect();
-            eprintln!("blur: g >= {t:.0}: {} samples, median {:?}", sig.len(), edges::estimate_sigma(&sig));
-        }
-    }
     let sig: Vec<f64> = samples
         .iter()
         .filter(|s| s.g >= strong)

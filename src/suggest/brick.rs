@@ -63,7 +63,7 @@ impl JointHistogram {
     /// The `|g|` bin of a gradient magnitude.
     #[inline]
     pub fn g_bin(&self, g: f64) -> usize {
-        if !(g >= self.g_min) {
+        if g.is_nan() || g < self.g_min {
             return 0;
         }
         if g == f64::INFINITY {
@@ -112,7 +112,10 @@ impl JointHistogram {
     pub fn g_counts(&self, bins: std::ops::Range<usize>) -> [u64; G_BINS] {
         let mut out = [0u64; G_BINS];
         for b in bins {
-            for (o, c) in out.iter_mut().zip(&self.counts[b * G_BINS..(b + 1) * G_BINS]) {
+            for (o, c) in out
+                .iter_mut()
+                .zip(&self.counts[b * G_BINS..(b + 1) * G_BINS])
+            {
                 *o += c;
             }
         }
@@ -228,7 +231,8 @@ pub fn joint(
                 let gyv = (values[i + sy] as f64 - values[i - sy] as f64) * inv2[1];
                 let gzv = (values[i + sz] as f64 - values[i - sz] as f64) * inv2[2];
                 let g = (gx * gx + gyv * gyv + gzv * gzv).sqrt();
-                gmag[grow + (x - grown.min[0]) as usize] = if g.is_nan() { f64::INFINITY } else { g };
+                gmag[grow + (x - grown.min[0]) as usize] =
+                    if g.is_nan() { f64::INFINITY } else { g };
             }
         }
     }
@@ -414,7 +418,10 @@ mod tests {
         for g in [3.7, 50.0, 480.0] {
             let k = j.g_bin(g);
             let (lo, hi) = j.g_range(k);
-            assert!(lo <= g && g < hi * (1.0 + 1e-12), "{g}: bin {k} [{lo}, {hi})");
+            assert!(
+                lo <= g && g < hi * (1.0 + 1e-12),
+                "{g}: bin {k} [{lo}, {hi})"
+            );
             let mut c = [0u64; G_BINS];
             c[k] = 10;
             let q = j.g_quantile(&c, 0.5);

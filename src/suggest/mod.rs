@@ -26,38 +26,49 @@
 //!    material, so it is set aside and its voxels and edge readings left out of the rest.
 //! 2. **Noise.** `a`, the Maxwell scale of `|g|` (median / 1.538) over the remaining voxels,
 //!    most of which lie inside materials; `s = a·√2·d` is a voxel's noise deviation.
-//! 3. **Candidates.** Peaks of the readings of strong step edges (both sides levelled off,
-//!    contrast above `6s`), smoothed by `s`, with at least [`MIN_READINGS`] readings; and
-//!    peaks of the flat voxels' histogram (`|g| < 3a`) holding at least [`MIN_BULK_SHARE`]
-//!    of the voxels. Candidates closer than [`MERGE_SPREADS`] of their spreads are one.
-//! 4. **Each material's inside.** Its range reaches halfway (in units of the two spreads)
+//! 3. **Blur and readings.** The blur σ is the median of the strong step edges' own
+//!    estimates (both sides levelled off on no ridge, contrast above `6s`, no fill beside
+//!    them), else the survey's. A side reads where its profile levels off: on no ridge, or
+//!    on a ridge whose fitted width is at least [`RIDGE_WIDE`] blur widths (a part thick
+//!    enough to level off between its faces: a small ball, a pin). Both readings of a step
+//!    are moved out to the plateaus the blurred step tends to ([`plateaus`]: the sides
+//!    stop where `|g|` has fallen to a share of the edge's, short of the plateau by the
+//!    Gaussian tail beyond).
+//! 4. **Candidates.** Peaks of the step readings, smoothed by `s`, with at least
+//!    [`MIN_READINGS`] readings; and peaks of the flat voxels' histogram (`|g| < 3a`)
+//!    holding at least [`MIN_BULK_SHARE`] of the voxels. Candidates closer than
+//!    [`MERGE_SPREADS`] of their spreads are one.
+//! 5. **Each material's inside.** Its range reaches halfway (in units of the two spreads)
 //!    to its neighbours; its inside is the voxels of that range whose `|g|` is below both
 //!    `3·a_j` — `a_j` the gradient noise of the voxels at its value, its own noise, higher
 //!    in metal — and `1/20` of its weakest edge's gradient maximum, so at least 2.4 blur
 //!    widths from its surfaces where they are clear of the noise. The value is the inside's
 //!    median, the spread its robust deviation (1.4826·MAD), where it has at least
 //!    [`MIN_INSIDE`] voxels; else (a small part) the edge readings'.
-//! 5. **Thin parts.** A ridge of height `P` and area `A` over a foot `b` is what a part of
+//! 6. **Thin parts.** A ridge of height `P` and area `A` over a foot `b` is what a plate of
 //!    contrast `Δ` and width `w = A/Δ` shows under the blur σ where
 //!    `P = Δ·erf(w/(2√2σ))`. A ridge that no candidate predicts is inverted for `Δ`; where
-//!    the inversion is well conditioned (the part is not much thinner than the blur, so
-//!    `P` stays clear of the thin limit `A/(σ√(2π))`), the ridges that agree on `b + Δ`
-//!    make a thin-only material. Parts much thinner than the blur show only their area;
-//!    their material cannot be told and `info` says so.
-//! 6. **Artefacts set aside** (each with its reason): a candidate pinned at the type's limit
+//!    the inversion is well conditioned — the blur measured on step edges, and `Δ` known to
+//!    ±6 % for a ridge height known to 2 % and a blur to 5 % ([`WELL_CONDITIONED`]: a plate
+//!    at least about [`THIN_TOLD`] blur widths thick) — the ridges that agree on `b + Δ`
+//!    make a thin-only material. Thinner parts show their area more than their value (the
+//!    thin limit `P → A/(σ√(2π))`); their material cannot be told and `info` says so, with
+//!    the value it reads above.
+//! 7. **Artefacts set aside** (each with its reason): a candidate pinned at the type's limit
 //!    or at 0 with no surface (no edge readings), and a candidate without a surface whose
 //!    voxels lie in one slab of the volume (a cone-beam band).
-//! 7. **Tolerances** from each material's noise where it is: `max(3·spread, half the 2–98 %
-//!    range of its inside)`, at most 45 % of the gap to its nearest neighbour (so no two
-//!    ranges overlap) and at least 2 % of it.
+//! 8. **Tolerances** from each material's noise where it is: `3·spread`, or as far as the
+//!    2 % and 98 % quantiles of its inside where they lie further (a drift, as cupping),
+//!    at most 45 % of the gap to its nearest neighbour (so no two ranges overlap) and at
+//!    least 2 % of it. Values and tolerances are rounded as `-m` prints them.
 
 pub mod brick;
 
 use serde::Serialize;
 
 use crate::stage::edges::sigma::MAXWELL_MEDIAN;
-use crate::stage::offsets::{Stop, erf};
-use crate::stats::{Histogram, fmt_num};
+use crate::stage::offsets::{Ridge, Stop, erf};
+use crate::stats::{Histogram, fmt_num, round_num};
 use crate::volume::DType;
 use brick::{EdgeSample, G_BINS, JointHistogram};
 
@@ -185,6 +196,9 @@ const NOISY_BINS: f64 = 2.0;
 const NOISY_SPIKES: f64 = 0.5;
 /// Step edges count when their two readings differ by this many noise deviations.
 const STEP_CONTRAST: f64 = 6.0;
+/// A ridge's fitted Gaussian at least this many blur widths wide is a part's plateau (a
+/// plate that wide, about 6 blur widths thick, reaches its contrast to 0.3 %).
+const RIDGE_WIDE: f64 = 2.0;
 /// A side has levelled off when its `|g|` is down to this share of the edge's.
 const LEVEL_SHARE: f32 = 0.25;
 /// A levelled side's value a voxel beyond stays within this share of the step's contrast.
@@ -211,7 +225,7 @@ const TIGHT_READINGS: f64 = 2.0;
 /// Peaks are measured within this many of their deviations.
 const WINDOW_SPREADS: f64 = 4.0;
 /// Two candidates are one material when the flat voxels' density between them stays above
-/// this share of its value at the lower of them ([`Valleys`]) ...
+/// this share of its value at the lower of them ([`Flat`]) ...
 const VALLEY: f64 = 0.5;
 /// ... which is at least this many voxels per bin; flat meaning `|g|` below this share of
 /// the gradient maximum of an edge between them.
@@ -239,10 +253,15 @@ const EXPLAIN_SHARE: f64 = 0.1;
 const EXPLAIN_NOISE: f64 = 3.0;
 /// A ridge's foot lies within this many spreads of a material's value.
 const FOOT_SPREADS: f64 = 3.0;
-/// The relative precision of a ridge's height for its inversion (the blur's and the fit's).
-const RIDGE_PRECISION: f64 = 0.05;
-/// A ridge's inversion is well conditioned when its contrast is known to this ratio.
-const WELL_CONDITIONED: f64 = 1.35;
+/// The relative precision of a ridge's height for its inversion (the fit's) ...
+const RIDGE_PRECISION: f64 = 0.02;
+/// ... and of the blur.
+const BLUR_PRECISION: f64 = 0.05;
+/// A ridge's inversion is well conditioned when, within those precisions, its contrast is
+/// known to this ratio (±6 %: a plate at least about [`THIN_TOLD`] blur widths thick).
+const WELL_CONDITIONED: f64 = 1.12;
+/// See [`WELL_CONDITIONED`].
+const THIN_TOLD: f64 = 3.6;
 /// Ridges no material explains and no inversion can place are worth a note when they are
 /// this share of the ridges on materials' feet.
 const UNKNOWN_SHARE: f64 = 0.1;
@@ -326,7 +345,11 @@ fn peaks(s: &[f64]) -> Vec<usize> {
     let all: Vec<usize> = (0..n)
         .filter(|&i| {
             let l = if i > 0 { s[i - 1] } else { f64::NEG_INFINITY };
-            let r = if i + 1 < n { s[i + 1] } else { f64::NEG_INFINITY };
+            let r = if i + 1 < n {
+                s[i + 1]
+            } else {
+                f64::NEG_INFINITY
+            };
             s[i] > 0.0 && s[i] >= l && s[i] > r
         })
         .collect();
@@ -376,7 +399,9 @@ fn peak_near(c: &[f64], bins: Bins, start: f64, reach: f64, h: f64) -> Option<(u
     }
     let half = 0.5 * s[p];
     let left = (0..p).rev().find(|&i| s[i] < half).map_or(p, |i| p - i);
-    let right = (p + 1..s.len()).find(|&i| s[i] < half).map_or(s.len() - 1 - p, |i| i - p);
+    let right = (p + 1..s.len())
+        .find(|&i| s[i] < half)
+        .map_or(s.len() - 1 - p, |i| i - p);
     let hwhm = left.max(right).max(1) as f64 * bins.width;
     Some((p, hwhm / 1.1774))
 }
@@ -499,20 +524,51 @@ fn flat_count(joint: &JointHistogram, b: usize, t: f64) -> f64 {
     sum
 }
 
+/// The width of a ridge's fitted Gaussian (physical): `|area| / (|peak|·√(2π))`.
+fn ridge_width(r: &Ridge) -> f64 {
+    (r.area as f64 / (r.peak as f64 * SQRT_2PI)).abs()
+}
+
 /// The readings of one side: its value where it levelled off, if it did on a step — no
-/// ridge, `|g|` down to [`LEVEL_SHARE`] of the edge's, the value a voxel beyond and the
-/// rise above the surroundings across within [`LEVEL_BEYOND`] of the step's contrast
-/// (`other`: the other side's value).
-fn level(s: &brick::Side, g: f32, other: f32) -> Option<f64> {
+/// ridge, or one at least `wide` wide (physical), `|g|` down to [`LEVEL_SHARE`] of the
+/// edge's, the value a voxel beyond and the rise above the surroundings across within
+/// [`LEVEL_BEYOND`] of the step's contrast (`other`: the other side's value).
+fn level(s: &brick::Side, g: f32, other: f32, wide: Option<f64>) -> Option<f64> {
     let contrast = (s.value - other).abs();
     let flat = (s.beyond - s.value).abs() <= LEVEL_BEYOND * contrast
         && s.across.abs() <= LEVEL_BEYOND * contrast;
-    (s.ridge.is_none()
-        && s.stop != Stop::Capped
-        && s.gmag <= LEVEL_SHARE * g
-        && s.value.is_finite()
-        && flat)
+    let plateau = s
+        .ridge
+        .is_none_or(|r| wide.is_some_and(|w| ridge_width(&r) >= w));
+    (plateau && s.stop != Stop::Capped && s.gmag <= LEVEL_SHARE * g && s.value.is_finite() && flat)
         .then_some(s.value as f64)
+}
+
+/// The plateaus of a blurred step whose sides read `u` and `v` where its `|g|` is down to
+/// `gmag[0]` and `gmag[1]` from the edge's `g`: under a Gaussian blur a side `t` blur
+/// widths from the edge, where `|g|` has fallen to `exp(−t²/2)` of `g`, still lacks
+/// `1 − Φ(t)` of the contrast (0.7 % where the offset-points stop at 5 % of the edge's
+/// `|g|`, more on a part too small for its sides to descend that far). The noise's share
+/// of `|g|²` (`3a²`, `a` its Maxwell scale) is taken off first, so sides at the noise are
+/// on their plateaus. Unchanged where the sides are too close to the edge for the model
+/// (`Φ(t_u) + Φ(t_v) − 1` below one half).
+fn plateaus(u: f64, v: f64, gmag: [f32; 2], g: f32, a: f64) -> (f64, f64) {
+    let phi = |gm: f32| {
+        let signal = (gm as f64).powi(2) - 3.0 * a * a;
+        if !(signal > 0.0 && (g as f64) > 0.0) {
+            return 1.0;
+        }
+        let r = (signal.sqrt() / g as f64).clamp(1e-12, 1.0);
+        let t = (-2.0 * r.ln()).sqrt();
+        0.5 * (1.0 + erf(t / std::f64::consts::SQRT_2))
+    };
+    let (pu, pv) = (phi(gmag[0]), phi(gmag[1]));
+    let reach = pu + pv - 1.0;
+    if reach.is_nan() || reach < 0.5 {
+        return (u, v);
+    }
+    let delta = (v - u) / reach;
+    (u - delta * (1.0 - pu), v + delta * (1.0 - pv))
 }
 
 /// Steps 1–2 of the module docs, which the driver needs before the edges are sampled:
@@ -636,78 +692,84 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         hist.counts[b] = 0;
     }
 
-    // 3a. The step readings.
+    // 3. The blur: the median of the step edges' own estimates (both sides levelled off,
+    // on no ridge), the fill's cut left out (the survey's where there are none).
+    let contrast_min = (STEP_CONTRAST * s0).max(3.0 * bins.width);
+    let near_spike = (2.0 * s0).max(2.0 * bins.width);
+    // The spike a value lies within the noise of, if any.
+    let fill_of = |x: f64| {
+        spikes_set
+            .iter()
+            .copied()
+            .find(|&b| (x - bins.centre(b as f64)).abs() <= near_spike)
+    };
+    let step_sigmas: Vec<f64> = ev
+        .edges
+        .iter()
+        .filter_map(|e| {
+            let [p, q] = &e.sides;
+            match [level(p, e.g, q.value, None), level(q, e.g, p.value, None)] {
+                [Some(u), Some(v)]
+                    if (u - v).abs() >= contrast_min
+                        && fill_of(u).is_none()
+                        && fill_of(v).is_none()
+                        && e.sigma.is_finite()
+                        && e.sigma > 0.0 =>
+                {
+                    Some(e.sigma as f64)
+                }
+                _ => None,
+            }
+        })
+        .collect();
+    let sigma = crate::stage::edges::estimate_sigma(&step_sigmas).or(ev.sigma);
+    out.sigma = sigma;
+
+    // 3. The readings; a side on a ridge at least [`RIDGE_WIDE`] blur widths wide is
+    // on a part thick enough to level off between its faces (a small ball, a pin).
+    let wide = sigma.map(|s| RIDGE_WIDE * s * d);
     let mut readings = vec![0.0; bins.n];
     let mut spike_edges = vec![0u64; bins.n];
     let mut ridges: Vec<(f64, f64, f64)> = Vec::new();
-    let contrast_min = (STEP_CONTRAST * s0).max(3.0 * bins.width);
-    let near_spike = (2.0 * s0).max(2.0 * bins.width);
-    let mut step_sigmas: Vec<f64> = Vec::new();
     let mut reading_list: Vec<(f64, f64)> = Vec::new();
     let mut steps: Vec<(f64, f64)> = Vec::new();
     for e in &ev.edges {
         let [p, q] = &e.sides;
-        let lv = [level(p, e.g, q.value), level(q, e.g, p.value)];
+        let lv = [level(p, e.g, q.value, wide), level(q, e.g, p.value, wide)];
         for s in &e.sides {
             if let Some(r) = s.ridge
                 && r.peak.is_finite()
                 && r.area.is_finite()
                 && r.base.is_finite()
                 && r.peak != 0.0
+                && !wide.is_some_and(|w| ridge_width(&r) >= w)
             {
                 ridges.push((r.peak as f64, r.area as f64, r.base as f64));
-            }
-        }
-        if let Ok(r) = std::env::var("CTMESH_SUGGEST_RANGE") {
-            let r: Vec<f64> = r.split(',').map(|x| x.parse().unwrap()).collect();
-            for (k, x) in lv.iter().enumerate() {
-                if let Some(x) = x && *x >= r[0] && *x <= r[1] {
-                    let dims = [64u64, 64, 64];
-                    let c = crate::grid::global_coord(dims, e.index);
-                    eprintln!("reading {x:.0} at {c:?} g {} side {k} other {:?} sides {:?}", e.g, lv[1 - k], e.sides);
-                }
             }
         }
         if let [Some(u), Some(v)] = lv
             && (u - v).abs() >= contrast_min
         {
-            let by_fill = [u, v].iter().any(|&x| {
-                spikes_set
-                    .iter()
-                    .any(|&b| (x - bins.centre(b as f64)).abs() <= near_spike)
-            });
-            if !by_fill && e.sigma.is_finite() && e.sigma > 0.0 {
-                step_sigmas.push(e.sigma as f64);
-            }
+            let (u, v) = plateaus(u, v, [p.gmag, q.gmag], e.g, a);
             steps.push((u, v));
             for x in [u, v] {
                 // A reading within the noise of a fill is the fill's (the interpolation
                 // across its cut mixes a little of the material beside it in).
-                match spikes_set
-                    .iter()
-                    .find(|&&b| (x - bins.centre(b as f64)).abs() <= near_spike)
-                {
-                    Some(&b) => spike_edges[b] += 1,
+                match fill_of(x) {
+                    Some(b) => spike_edges[b] += 1,
                     None => readings[bins.of(x)] += 1.0,
                 }
             }
             for (x, sd) in [(u, p), (v, q)] {
-                if !spikes_set
-                    .iter()
-                    .any(|&b| (x - bins.centre(b as f64)).abs() <= near_spike)
-                {
+                if fill_of(x).is_none() {
                     reading_list.push((x, (sd.beyond - sd.value).abs() as f64));
                 }
             }
         }
     }
     let h = (s0 / bins.width).max(1.0);
-    // The blur: the median of the step edges' own estimates, the fill's cut left out (the
-    // survey's where there are none).
-    let sigma = crate::stage::edges::estimate_sigma(&step_sigmas).or(ev.sigma);
-    out.sigma = sigma;
 
-    // 3b. The flat voxels: their flatness within a factor of the median (the noise's).
+    // 4. The flat voxels: their flatness within a factor of the median (the noise's).
     let flatness_of = |lo: usize, hi: usize| {
         let mut c = [0u64; G_BINS];
         for b in (lo..=hi).filter(|&b| keep[b]) {
@@ -723,13 +785,19 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     let t_flat = (FLAT_NOISE * flatness_of(0, bins.n - 1)).max(joint.g_min);
     let flat_at = |t: f64| -> Vec<f64> {
         (0..bins.n)
-            .map(|b| if keep[b] { flat_count(joint, b, t) } else { 0.0 })
+            .map(|b| {
+                if keep[b] {
+                    flat_count(joint, b, t)
+                } else {
+                    0.0
+                }
+            })
             .collect()
     };
     let flat = flat_at(t_flat);
     let flat_total: f64 = flat.iter().sum();
 
-    // 3c. Candidates from both.
+    // 4. Candidates from both.
     let mut cands: Vec<Cand> = Vec::new();
     let new_cand = |value: f64, spread: f64| Cand {
         value,
@@ -755,8 +823,12 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         (left.max(right).max(1) as f64 * bins.width / 1.1774).max(s0)
     };
     for p in peaks(&e_smooth) {
-        let (m, s, mass) =
-            local_stats(&readings, bins, bins.centre(p as f64), width_at(&e_smooth, p));
+        let (m, s, mass) = local_stats(
+            &readings,
+            bins,
+            bins.centre(p as f64),
+            width_at(&e_smooth, p),
+        );
         if mass >= MIN_READINGS {
             let mut c = new_cand(m, s);
             c.readings = mass;
@@ -773,40 +845,27 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         }
     }
     cands.sort_by(|x, y| x.value.total_cmp(&y.value));
-    let dump = std::env::var("CTMESH_SUGGEST_DUMP").is_ok();
-    if dump {
-        eprintln!("s0 {s0} a {a} h {h} bw {}", bins.width);
-        for c in &cands {
-            eprintln!("cand {:.1} s {:.1} r {} bulk {}", c.value, c.spread, c.readings, c.bulk);
-        }
-    }
     merge(&mut cands, None, &steps, min_spread);
 
-    // 4. Each material's inside; candidates with no valley between them in the flat voxels
+    // 5. Each material's inside; candidates with no valley between them in the flat voxels
     // (the threshold as loose as the weakest edge allows) are one material.
-    let sigma_phys = sigma.unwrap_or(1.0) * d;
+    let flat_voxels = Flat {
+        joint,
+        keep: &keep,
+        bins,
+        t_flat,
+        sigma_phys: sigma.unwrap_or(1.0) * d,
+        h,
+    };
     for _ in 0..3 {
-        inside(&mut cands, joint, &keep, bins, t_flat, sigma_phys, &readings, &reading_list, h);
+        inside(&mut cands, &flat_voxels, &readings, &reading_list);
         cands.sort_by(|x, y| x.value.total_cmp(&y.value));
         // Neither an inside nor a surface: no material (a thin part's top, a junction).
         cands.retain(|c| c.readings >= MIN_READINGS || c.inside >= MIN_INSIDE);
-        if dump {
-            for c in &cands {
-                eprintln!("  inside {:.1} s {:.1} r {} in {:.0} q {:.0}..{:.0} src {:?} span {:?}", c.value, c.spread, c.readings, c.inside, c.q02, c.q98, c.source, c.span);
-            }
-        }
-        let valleys = Valleys {
-            joint,
-            keep: &keep,
-            bins,
-            t_flat,
-            sigma_phys,
-            h,
-        };
-        merge(&mut cands, Some(&valleys), &steps, min_spread);
+        merge(&mut cands, Some(&flat_voxels), &steps, min_spread);
     }
 
-    // 5. Thin parts: a ridge on a material's flat (its foot) is explained by a material on
+    // 6. Thin parts: a ridge on a material's flat (its foot) is explained by a material on
     // its side that could raise it — a plate of that material and the ridge's area stands
     // at least as high (a rod, a ball or a part beside another stands lower); the others
     // are parts of a brighter material than any candidate, found where their inversion
@@ -815,6 +874,9 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     let mut implied_list: Vec<(f64, f64)> = Vec::new();
     let mut unknown = 0u64;
     let mut unknown_peak: Vec<f64> = Vec::new();
+    // The blur of a thin part's profile is no step's: where no step edge measured it (the
+    // survey's estimate, on thin parts only, is theirs and biased), no ridge is inverted.
+    let blur_of_steps = step_sigmas.len() as f64 >= MIN_READINGS;
     if let Some(sig) = sigma.map(|s| s * d) {
         for &(peak, area, base) in &ridges {
             let sign = peak.signum();
@@ -836,12 +898,20 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                 .filter(|(_, c)| (c.value - base) * sign > 0.0)
                 .filter(|(_, c)| {
                     // The material as far as it reads on the ridge's side (its drift).
-                    let reach = if sign > 0.0 { c.q98.max(c.value) } else { c.q02.min(c.value) };
+                    let reach = if sign > 0.0 {
+                        c.q98.max(c.value)
+                    } else {
+                        c.q02.min(c.value)
+                    };
                     let dl = (reach - base).abs();
                     let pj = dl * erf(ar / (2.0 * std::f64::consts::SQRT_2 * sig * dl));
                     p <= (1.0 + EXPLAIN_SHARE) * pj + EXPLAIN_NOISE * noise
                 })
-                .min_by(|x, y| (x.1.value - base).abs().total_cmp(&(y.1.value - base).abs()))
+                .min_by(|x, y| {
+                    (x.1.value - base)
+                        .abs()
+                        .total_cmp(&(y.1.value - base).abs())
+                })
                 .map(|(j, _)| j);
             if let Some(j) = explained {
                 cands[j].thin += 1;
@@ -851,10 +921,19 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                 // A dark band darker than every material: a streak more often than a gap.
                 continue;
             }
-            let lo = ridge_contrast(p * (1.0 - RIDGE_PRECISION), ar, sig);
-            let hi = ridge_contrast(p * (1.0 + RIDGE_PRECISION), ar, sig);
+            // A lower ridge, or a sharper blur, for a plate of the same area: a lower contrast.
+            let lo = ridge_contrast(
+                p * (1.0 - RIDGE_PRECISION),
+                ar,
+                sig * (1.0 - BLUR_PRECISION),
+            );
+            let hi = ridge_contrast(
+                p * (1.0 + RIDGE_PRECISION),
+                ar,
+                sig * (1.0 + BLUR_PRECISION),
+            );
             match (ridge_contrast(p, ar, sig), lo, hi) {
-                (Some(dl), Some(l), Some(u)) if u / l <= WELL_CONDITIONED => {
+                (Some(dl), Some(l), Some(u)) if blur_of_steps && u / l <= WELL_CONDITIONED => {
                     let v = base + dl;
                     implied[bins.of(v)] += 1.0;
                     implied_list.push((v, noise));
@@ -878,7 +957,10 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         for p in peaks(&smoothed) {
             let v0 = bins.centre(p as f64);
             let (m, s, mass) = local_stats(&implied, bins, v0, (0.05 * v0.abs()).max(s0));
-            if mass >= MIN_THIN && m > top && made.iter().all(|&v| (v - m).abs() > MERGE_SPREADS * s) {
+            if mass >= MIN_THIN
+                && m > top
+                && made.iter().all(|&v| (v - m).abs() > MERGE_SPREADS * s)
+            {
                 made.push(m);
                 let noise = implied_list
                     .iter()
@@ -900,22 +982,31 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     {
         unknown_peak.sort_by(f64::total_cmp);
         let top = unknown_peak[unknown_peak.len() * 9 / 10];
+        let why = if blur_of_steps {
+            format!(
+                "under the blur ({:.2} voxels) a part thinner than about {THIN_TOLD} blur widths shows its area more than its value",
+                sigma.unwrap_or(0.0)
+            )
+        } else {
+            "no step edge measures the blur their inversion needs".to_string()
+        };
         out.notes.push(format!(
-            "{unknown} sampled ridges of parts thinner than the blur ({:.2} voxels) are no material suggested: such a part shows only its area, not its value; its material reads above {} (add it with -m if it is one)",
-            sigma.unwrap_or(0.0),
+            "{unknown} sampled ridges of thin parts are no material suggested ({why}); their material reads above {} (add it with -m if it is one)",
             fmt_num(top)
         ));
     }
 
-    if dump {
-        for c in &cands {
-            eprintln!("final {:.1} s {:.1} r {} in {} thin {} src {:?}", c.value, c.spread, c.readings, c.inside, c.thin, c.source);
-        }
-    }
     // The ranges and slabs of every candidate, for the fractions and the band test.
-    ranges(&mut cands, &hist, total as f64, &ev.slabs, bins, &spikes_set);
+    ranges(
+        &mut cands,
+        &hist,
+        total as f64,
+        &ev.slabs,
+        bins,
+        &spikes_set,
+    );
 
-    // 6. Artefacts.
+    // 7. Artefacts.
     for &b in &spikes_set {
         let v = bins.centre(b as f64);
         let edges = spike_edges[b];
@@ -929,7 +1020,9 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             voxels: joint.counts[b * G_BINS..(b + 1) * G_BINS].iter().sum(),
             edges,
             reason: format!(
-                "one repeated value, narrower than the noise ({}){surface}: a fill or clipped value, no material",
+                "one repeated value (in {}..{}), narrower than the noise ({}){surface}: a fill or clipped value, no material",
+                fmt_num(bins.lo + b as f64 * bins.width),
+                fmt_num(bins.lo + (b + 1) as f64 * bins.width),
                 fmt_num(s0)
             ),
         });
@@ -987,7 +1080,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         kept.sort_by(|x, y| x.value.total_cmp(&y.value));
     }
 
-    // 7. Tolerances and names.
+    // 8. Tolerances and names.
     let values: Vec<f64> = kept.iter().map(|c| c.value).collect();
     out.materials = kept
         .iter()
@@ -999,21 +1092,22 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                 .filter(|&(j, _)| j != k)
                 .map(|(_, v)| (v - c.value).abs())
                 .fold(f64::INFINITY, f64::min);
-            let mut tol = (3.0 * c.spread).max(0.5 * (c.q98 - c.q02));
+            let mut tol = (3.0 * c.spread).max(c.value - c.q02).max(c.q98 - c.value);
             if c.source == Source::Thin {
                 tol = tol.max(0.1 * gap);
             }
             if gap.is_finite() {
                 tol = tol.min(TOL_MAX_GAP * gap).max(TOL_MIN_GAP * gap);
             }
-            let tol = tol.max(bins.width).max(f64::MIN_POSITIVE);
+            // As printed: the flags repeat the run exactly.
+            let tol = round_num(tol.max(bins.width).max(f64::MIN_POSITIVE));
             Suggestion {
                 name: if k == 0 {
                     "air".to_string()
                 } else {
                     format!("material{k}")
                 },
-                value: c.value,
+                value: round_num(c.value),
                 tol,
                 fraction: c.fraction,
                 spread: c.spread,
@@ -1035,19 +1129,21 @@ fn nearest(cands: &[Cand], v: f64) -> Option<usize> {
     })
 }
 
-/// How [`merge`] tells one material from two: the flat voxels' density between them.
-struct Valleys<'a> {
+/// The flat voxels (inside materials): where [`inside`] finds each material's inside, and
+/// how [`merge`] tells one material from two (the flat voxels' density between them).
+struct Flat<'a> {
     joint: &'a JointHistogram,
     keep: &'a [bool],
     bins: Bins,
     /// The flatness threshold of the volume's noise.
     t_flat: f64,
+    /// The blur, physical.
     sigma_phys: f64,
     /// Smoothing, bins.
     h: f64,
 }
 
-impl Valleys<'_> {
+impl Flat<'_> {
     /// Whether values `a < b` are one material whose value drifts: its flat voxels fill the
     /// middle of `[a, b]` (everywhere at least [`VALLEY`] of their density at the lower
     /// end, itself at least [`MIN_VALLEY_DENSITY`]), flat meaning below [`DRIFT_GRADIENT`]
@@ -1082,20 +1178,26 @@ impl Valleys<'_> {
 }
 
 /// Merges neighbours that are one material: closer than [`MERGE_SPREADS`] of the smaller
-/// spread; or with no valley between them in the flat voxels ([`Valleys`]: one material
+/// spread; or with no valley between them in the flat voxels ([`Flat`]: one material
 /// whose value drifts, as cupping makes it, reads differently at its surfaces and inside);
 /// or, once the insides are known, never touching (fewer than [`MIN_READINGS`] step edges
 /// between them), closer than [`NEAR_SHARE`] of their contrast to the others, and one of
 /// them without an inside or without a surface of its own (parts of one material that read
 /// differently: a ball and a pin of steel in aluminium, a part's surface that beam
 /// hardening reads higher than its inside; two such materials that never touch are taken
-/// for one). The better supported keeps its value, or for parts the readings' median over
-/// both; the supports add up.
-fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)], min_spread: f64) {
+/// for one); or, once the insides are known, one without an inside whose value lies within
+/// the 2–98 % range of the other's inside, widened by its spread (steps within that
+/// material, as a ripple or a streak makes, are no part of their own: it keeps its value).
+/// Else the better supported keeps its value, or for parts the readings' median over both;
+/// the supports add up.
+fn merge(cands: &mut Vec<Cand>, valleys: Option<&Flat>, steps: &[(f64, f64)], min_spread: f64) {
     let score = |c: &Cand| c.readings.max(1.0).ln() + (c.bulk + c.inside).max(1.0).ln();
     let window = |c: &Cand| {
         let (lo, hi) = c.span.unwrap_or((c.value, c.value));
-        (lo - WINDOW_SPREADS * c.spread, hi + WINDOW_SPREADS * c.spread)
+        (
+            lo - WINDOW_SPREADS * c.spread,
+            hi + WINDOW_SPREADS * c.spread,
+        )
     };
     let mut k = 0;
     while k + 1 < cands.len() {
@@ -1106,7 +1208,16 @@ fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)],
         let apart = (b.value - a.value).abs() >= MERGE_SPREADS * a.spread.min(b.spread);
         let drift = !close && valleys.is_some_and(|v| v.none_between(a.value, b.value));
         let weak = |c: &Cand| c.inside < MIN_INSIDE || c.readings < MIN_READINGS;
-        let parts = !close && !drift && valleys.is_some() && (weak(a) || weak(b)) && {
+        // Within the range another's inside takes: steps inside that material (a ripple,
+        // a streak), no part of its own.
+        let covers = |w: &Cand, m: &Cand| {
+            w.inside < MIN_INSIDE
+                && m.inside >= MIN_INSIDE
+                && w.value >= m.q02 - m.spread
+                && w.value <= m.q98 + m.spread
+        };
+        let covered = !close && valleys.is_some() && (covers(a, b) || covers(b, a));
+        let parts = !close && !drift && !covered && valleys.is_some() && (weak(a) || weak(b)) && {
             let outer = [
                 k.checked_sub(1).map(|j| a.value - cands[j].value),
                 cands.get(k + 2).map(|c| c.value - b.value),
@@ -1122,13 +1233,12 @@ fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)],
                     (inside(u, wa) && inside(v, wb)) || (inside(v, wa) && inside(u, wb))
                 })
                 .count() as f64;
-            if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
-                eprintln!("  parts? {:.0} {:.0}: outer {outer:.0} touching {touching}", a.value, b.value);
-            }
             outer.is_finite() && b.value - a.value <= NEAR_SHARE * outer && touching < MIN_READINGS
         };
-        if close || drift || parts {
-            let (keep, other) = if score(a) >= score(b) {
+        if close || drift || covered || parts {
+            let (keep, other) = if covered {
+                if covers(a, b) { (k + 1, k) } else { (k, k + 1) }
+            } else if score(a) >= score(b) {
                 (k, k + 1)
             } else {
                 (k + 1, k)
@@ -1136,7 +1246,10 @@ fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)],
             let o = cands[other].clone();
             let c = &mut cands[keep];
             if parts || (close && apart) {
-                let (wa, wb) = (c.span.unwrap_or((c.value, c.value)), o.span.unwrap_or((o.value, o.value)));
+                let (wa, wb) = (
+                    c.span.unwrap_or((c.value, c.value)),
+                    o.span.unwrap_or((o.value, o.value)),
+                );
                 c.span = Some((wa.0.min(wb.0), wa.1.max(wb.1)));
             }
             c.readings += o.readings;
@@ -1153,22 +1266,23 @@ fn merge(cands: &mut Vec<Cand>, valleys: Option<&Valleys>, steps: &[(f64, f64)],
 /// The split between two neighbouring candidates: where their distances in units of their
 /// spreads are equal.
 fn split(a: &Cand, b: &Cand) -> f64 {
-    let (sa, sb) = (a.spread.max(f64::MIN_POSITIVE), b.spread.max(f64::MIN_POSITIVE));
+    let (sa, sb) = (
+        a.spread.max(f64::MIN_POSITIVE),
+        b.spread.max(f64::MIN_POSITIVE),
+    );
     (a.value * sb + b.value * sa) / (sa + sb)
 }
 
-/// Step 4 of the module docs: each candidate's inside, value and spread.
-fn inside(
-    cands: &mut [Cand],
-    joint: &JointHistogram,
-    keep: &[bool],
-    bins: Bins,
-    t_flat: f64,
-    sigma_phys: f64,
-    readings: &[f64],
-    reading_list: &[(f64, f64)],
-    h: f64,
-) {
+/// Step 5 of the module docs: each candidate's inside, value and spread.
+fn inside(cands: &mut [Cand], flat: &Flat, readings: &[f64], reading_list: &[(f64, f64)]) {
+    let Flat {
+        joint,
+        keep,
+        bins,
+        t_flat,
+        sigma_phys,
+        h,
+    } = *flat;
     let n = cands.len();
     let snapshot: Vec<Cand> = cands.to_vec();
     for (k, c) in cands.iter_mut().enumerate() {
@@ -1193,7 +1307,10 @@ fn inside(
         );
         // Its own gradient noise: the voxels at its value.
         let w = (2.0 * c.spread).min(0.25 * gap);
-        let (v_lo, v_hi) = (bins.of((c.value - w).max(lo)), bins.of((c.value + w).min(hi)));
+        let (v_lo, v_hi) = (
+            bins.of((c.value - w).max(lo)),
+            bins.of((c.value + w).min(hi)),
+        );
         let mut g = [0u64; G_BINS];
         for b in (v_lo..=v_hi).filter(|&b| keep[b]) {
             for (o, v) in g
@@ -1209,12 +1326,12 @@ fn inside(
         let mut t = (FLAT_NOISE * NOISE_Q25 * joint.g_quantile(&g, 0.25)).max(t_flat);
         if gap.is_finite() {
             let edge = gap / (sigma_phys * SQRT_2PI);
-            t = t.min(FLAT_CAP * edge).max(FLAT_EDGE * edge).max(t_flat.min(FLAT_CAP * edge));
+            t = t
+                .min(FLAT_CAP * edge)
+                .max(FLAT_EDGE * edge)
+                .max(t_flat.min(FLAT_CAP * edge));
         }
         let t = t.max(joint.g_min);
-        if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
-            eprintln!("    T {:.0}: q25 {:.0} edge {:.0}", t, joint.g_quantile(&g, 0.25), gap / (sigma_phys * SQRT_2PI));
-        }
         let counts: Vec<f64> = (0..bins.n)
             .map(|b| {
                 if b >= b_lo && b <= b_hi && keep[b] {
@@ -1256,7 +1373,11 @@ fn inside(
                             bins.of(b + WINDOW_SPREADS * c.spread),
                         );
                         let m = quantile(readings, bins, wa, wb, 0.5);
-                        (m, c.spread.max(0.5 * (b - a)), readings[wa..=wb].iter().sum())
+                        (
+                            m,
+                            c.spread.max(0.5 * (b - a)),
+                            readings[wa..=wb].iter().sum(),
+                        )
                     }
                     None => local_stats(readings, bins, bins.centre(p as f64), width),
                 };
@@ -1273,9 +1394,6 @@ fn inside(
                 let local = dev
                     .get(dev.len() / 2)
                     .map_or(0.0, |d| 1.4826 * d / std::f64::consts::SQRT_2);
-                if std::env::var("CTMESH_SUGGEST_DUMP").is_ok() {
-                    eprintln!("    edges {m:.0}: spread {s:.0} local {local:.0} n {}", dev.len());
-                }
                 if s <= TIGHT_READINGS * local.max(bins.width) {
                     c.value = m;
                     c.spread = s;
