@@ -12,24 +12,9 @@ use std::path::{Path, PathBuf};
 
 use common::ctmesh;
 use common::figures::{Figures, LABEL_REACH, face, figures, inside_volume, truth_components};
+use common::scans::{data, fixtures};
 use ctmesh::mesh::read_ply;
 use ctmesh::phantom::Truth;
-
-#[derive(serde::Deserialize)]
-struct Fixture {
-    name: String,
-    file: String,
-    truth: String,
-}
-
-fn data() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/scans")
-}
-
-fn fixtures() -> Vec<Fixture> {
-    let text = std::fs::read_to_string(data().join("fixtures.json")).unwrap();
-    serde_json::from_str(&text).unwrap()
-}
 
 fn run(volume: &Path, truth: &Truth, out: &Path, extra: &[&str]) -> ctmesh::mesh::Mesh {
     let mut args: Vec<String> = vec!["extract".into(), volume.display().to_string()];

@@ -9,9 +9,10 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use common::figures::{figures, truth_components};
+use common::scans::{data, fixtures};
 use common::{ctmesh, phantom};
 use ctmesh::mesh::read_ply;
 use ctmesh::phantom::shape::Shape;
@@ -19,22 +20,6 @@ use ctmesh::phantom::{Primitive, Scene, Truth};
 use ctmesh::pipeline::{Driver, Progress};
 use ctmesh::suggest::Suggestions;
 use ctmesh::volume::{self, OpenOptions, Volume};
-
-#[derive(serde::Deserialize)]
-struct Fixture {
-    name: String,
-    file: String,
-    truth: String,
-}
-
-fn data() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/scans")
-}
-
-fn fixtures() -> Vec<Fixture> {
-    let text = std::fs::read_to_string(data().join("fixtures.json")).unwrap();
-    serde_json::from_str(&text).unwrap()
-}
 
 /// The suggestions for a volume, as `ctmesh info` makes them.
 fn suggest(path: &Path) -> Suggestions {

@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod figures;
+pub mod scans;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
