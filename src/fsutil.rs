@@ -1,9 +1,17 @@
 //! Files that appear only when complete: written under a temporary name in the target's
 //! folder and renamed into place on [`AtomicFile::commit`] (CONTRACT.md: "No output file is
-//! left half-written"). Dropping an uncommitted file removes the temporary.
+//! left half-written"). Dropping an uncommitted file removes the temporary. Also
+//! [`has_extension`], which the commands check their file arguments with.
 
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+
+/// Whether `path` ends in `.ext`, in any case.
+pub fn has_extension(path: &Path, ext: &str) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case(ext))
+}
 
 pub struct AtomicFile {
     path: PathBuf,

@@ -161,12 +161,9 @@ fn run_job(
                 let mut out = MeshOutput::create(cfg)?;
                 // With a report the solids are kept beside the output as it is written.
                 let mut solids = Solids::new();
-                let m = if cfg.report.is_some() {
-                    let mut both = Tee(&mut out, &mut solids);
-                    extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, &mut both)?
-                } else {
-                    extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, &mut out)?
-                };
+                let mut both = None;
+                let sink = with_solids(cfg, &mut out, &mut solids, &mut both);
+                let m = extract::mesh_edges_in(cfg, vol, driver, &r, labels.as_mut(), w, sink)?;
                 finish(cfg, m.clone(), out, labels, driver)?;
                 if let Some(dir) = &cfg.report {
                     job_report(cfg, vol, driver, dir, Some(&r), m, solids.finish(), truth)?;
@@ -177,12 +174,9 @@ fn run_job(
             let mut labels = label_writer(cfg, vol)?;
             let mut out = MeshOutput::create(cfg)?;
             let mut solids = Solids::new();
-            let m = if cfg.report.is_some() {
-                let mut both = Tee(&mut out, &mut solids);
-                extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, &mut both)?
-            } else {
-                extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, &mut out)?
-            };
+            let mut both = None;
+            let sink = with_solids(cfg, &mut out, &mut solids, &mut both);
+            let m = extract::mesh_iso_in(cfg, vol, driver, labels.as_mut(), w, sink)?;
             finish(cfg, m.clone(), out, labels, driver)?;
             if let Some(dir) = &cfg.report {
                 job_report(cfg, vol, driver, dir, None, m, solids.finish(), truth)?;
@@ -190,6 +184,21 @@ fn run_job(
         }
     }
     Ok(())
+}
+
+/// Where the mesh goes: the output, and with a report (which needs the solids) the solids
+/// beside it, through `both`.
+fn with_solids<'a>(
+    cfg: &ExtractConfig,
+    out: &'a mut MeshOutput,
+    solids: &'a mut Solids,
+    both: &'a mut Option<Tee<'a>>,
+) -> &'a mut dyn MeshOut {
+    if cfg.report.is_some() {
+        both.insert(Tee(out, solids))
+    } else {
+        out
+    }
 }
 
 /// The job's report (`--report DIR`): the driver's figures so far, the solids just made,

@@ -41,10 +41,7 @@ pub fn default_slab_height(scene: &Scene) -> u64 {
 
 /// `OUT.nrrd` → `OUT.truth.json`; the output must be an attached `.nrrd`.
 pub fn truth_path(out: &Path) -> Result<PathBuf, PhantomError> {
-    let ok = out
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("nrrd"));
+    let ok = crate::fsutil::has_extension(out, "nrrd");
     if !ok {
         return Err(PhantomError::Flag {
             flag: "--output".into(),

@@ -64,12 +64,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         Some(s) => parse_names(s)?,
         None => Vec::new(),
     };
-    let is_ply = args
-        .mesh
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("ply"));
-    if !is_ply {
+    if !crate::fsutil::has_extension(&args.mesh, "ply") {
         return Err(PictureError::flag(
             "MESH",
             format!("{}: expected a .ply file", args.mesh.display()),

@@ -386,12 +386,7 @@ pub fn iso_config(cfg: &ExtractConfig, dir: &Path) -> ExtractConfig {
 
 /// `ctmesh report MESH.ply -o DIR [--volume V -m …]`.
 pub fn run(args: &ReportArgs) -> Result<()> {
-    let is_ply = args
-        .mesh
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("ply"));
-    if !is_ply {
+    if !crate::fsutil::has_extension(&args.mesh, "ply") {
         return Err(flag_error(
             "MESH",
             format!("{}: expected a .ply file", args.mesh.display()),

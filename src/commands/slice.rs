@@ -50,10 +50,7 @@ fn extract_config(args: &SliceArgs) -> Result<ExtractConfig> {
 }
 
 fn check_ply(flag: &str, p: &std::path::Path) -> Result<(), PictureError> {
-    let ok = p
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("ply"));
+    let ok = crate::fsutil::has_extension(p, "ply");
     if ok {
         Ok(())
     } else {

@@ -253,10 +253,7 @@ pub fn write_png(path: &Path, img: &Image) -> Result<(), PictureError> {
 /// Checks a picture path given with `flag` before any work: it ends in `.png` and its
 /// folder exists.
 pub fn check_png_path(flag: &str, path: &Path) -> Result<(), PictureError> {
-    let ok = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    let ok = crate::fsutil::has_extension(path, "png");
     if !ok {
         return Err(PictureError::flag(
             flag,

@@ -1053,15 +1053,21 @@ pub fn mesh_edges_in(
     let mut report = MeshReport::default();
 
     // Phase 3: labels on each core, kept as runs with the regions where none is defined.
-    // The values are read around each core, for the point floor.
-    let grid = BrickGrid::new(dims, cfg.run.brick, [0; 3]);
-    let read_grid = BrickGrid::new(dims, cfg.run.brick, [topology::POINT_REACH; 3]);
+    // The point floor reads the values around each core (the halo); every later use of the
+    // grid is of its cores.
+    let halo = if cfg.value_floor {
+        topology::POINT_REACH
+    } else {
+        0
+    };
+    let grid = BrickGrid::new(dims, cfg.run.brick, [halo; 3]);
     let mut regions: Vec<RegionBrick> = Vec::with_capacity(grid.len() as usize);
+    let mut trimmed = 0;
     driver.map_bricks_saved(
         "regions",
         SampleForm::F32,
         volume,
-        &read_grid,
+        &grid,
         units(work, "regions")?.as_ref(),
         |b: &BrickData, _: &mut ()| {
             let core = b.brick.core;
@@ -1084,9 +1090,9 @@ pub fn mesh_edges_in(
             let r = regions::local_regions(&core, &labels, &core_values, &values);
             Ok::<_, ExtractError>((r, trimmed))
         },
-        |_, (r, trimmed)| {
+        |_, (r, t)| {
             report.region_points += r.value_count.iter().sum::<u64>();
-            report.floor.trimmed += trimmed;
+            trimmed += t;
             regions.push(r);
             Ok(())
         },
@@ -1099,10 +1105,7 @@ pub fn mesh_edges_in(
     drop(resolved);
     let run_labels = if cfg.value_floor {
         let (l, floor) = topology::floor(&grid, &regions, &run_labels, &values);
-        report.floor = topology::FloorReport {
-            trimmed: report.floor.trimmed,
-            ..floor
-        };
+        report.floor = topology::FloorReport { trimmed, ..floor };
         l
     } else {
         run_labels

@@ -412,27 +412,22 @@ pub fn point_floor(
     debug_assert_eq!(values.len() as u64, read.len());
     debug_assert!(read.contains_extent(&core.pad_by([POINT_REACH; 3])));
     let iso = |o: usize| nearest_material(values[o] as f64, material_values) as u8;
+    // Whether ISO50 gives some point within `r` of `p` (on each axis) a material `want`s.
+    let any_within = |p: [i64; 3], r: i64, want: &dyn Fn(u8) -> bool| {
+        (p[2] - r..=p[2] + r).any(|z| {
+            (p[1] - r..=p[1] + r)
+                .any(|y| (p[0] - r..=p[0] + r).any(|x| want(iso(read.offset_of([x, y, z])))))
+        })
+    };
     // Whether `x` = `p` (offset `o` in `read`) keeps the cut's `j` against ISO50's `k`.
     let point_kept = |j: u8, k: u8, p: [i64; 3], o: usize| {
         let (mj, mk) = (material_values[j as usize], material_values[k as usize]);
         let toward = (values[o] as f64 - mk) * (mj - mk).signum();
-        if toward >= POINT_CONTRAST * (mj - mk).abs() {
-            return true;
-        }
-        for z in p[2] - 2..p[2] + 3 {
-            for y in p[1] - 2..p[1] + 3 {
-                for x in p[0] - 2..p[0] + 3 {
-                    let n = iso(read.offset_of([x, y, z]));
-                    let near =
-                        (x - p[0]).abs() <= 1 && (y - p[1]).abs() <= 1 && (z - p[2]).abs() <= 1;
-                    let mn = material_values[n as usize];
-                    if (near && n == j) || (mk - mj) * (mk - mn) < 0.0 {
-                        return true;
-                    }
-                }
-            }
-        }
-        false
+        // `k` lies between `j` and `n`: `x` may be in a transition from `j` to `n`.
+        let beyond = |n: u8| (mk - mj) * (mk - material_values[n as usize]) < 0.0;
+        toward >= POINT_CONTRAST * (mj - mk).abs()
+            || any_within(p, 1, &|n| n == j || beyond(n))
+            || any_within(p, POINT_REACH as i64, &beyond)
     };
     let mut changed = 0u64;
     let s = core.shape().map(|v| v as usize);
@@ -444,7 +439,7 @@ pub fn point_floor(
         let base = read.offset_of([core.min[0], y, z]);
         for (i, l) in row.iter_mut().enumerate() {
             let j = *l;
-            if j == UNDEFINED || j as usize >= material_values.len() {
+            if j == UNDEFINED {
                 continue;
             }
             let o = base + i;

@@ -24,6 +24,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use super::VolumeError;
+use crate::fsutil::has_extension;
 
 /// The 2D image formats a slice folder may hold.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -93,11 +94,7 @@ pub fn classify(dir: &Path) -> Result<FolderKind, VolumeError> {
     }
     let files = list_files(dir, |_| true)?;
     for f in &files {
-        let is_log = f
-            .extension()
-            .and_then(OsStr::to_str)
-            .is_some_and(|e| e.eq_ignore_ascii_case("log"));
-        if is_log && is_reconstruction_log(f) {
+        if has_extension(f, "log") && is_reconstruction_log(f) {
             return Ok(FolderKind::SkyScan { log: f.clone() });
         }
     }
@@ -112,11 +109,7 @@ pub fn classify(dir: &Path) -> Result<FolderKind, VolumeError> {
     }
     let dcm: Vec<PathBuf> = files
         .iter()
-        .filter(|f| {
-            f.extension()
-                .and_then(OsStr::to_str)
-                .is_some_and(|e| e.eq_ignore_ascii_case("dcm") || e.eq_ignore_ascii_case("dicom"))
-        })
+        .filter(|f| has_extension(f, "dcm") || has_extension(f, "dicom"))
         .cloned()
         .collect();
     if !dcm.is_empty() {
