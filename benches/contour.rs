@@ -77,12 +77,14 @@ fn scene() -> Vec<OrientedPoint> {
                 pos: q,
                 normal: nn,
                 material: plus,
+                slab: false,
             });
             out.push(OrientedPoint {
                 id: id + 1,
                 pos: q,
                 normal: nn.map(|c| -c),
                 material: minus,
+                slab: false,
             });
         }
     }
@@ -94,6 +96,7 @@ fn bench(c: &mut Criterion) {
     let params = ImplicitParams {
         spacing: [1.0; 3],
         n_materials: 3,
+        slab: 0.0,
     };
     let volume = Extent::from_dims(DIMS);
     let voxels = volume.len();

@@ -172,7 +172,7 @@ const OPEN: &[Open] = &[
         ..open("thin_fins_tight")
     },
     Open {
-        median: Some(0.135),
+        median: Some(0.10),
         ..open("thin_shell")
     },
     Open {

@@ -32,7 +32,7 @@ use crate::stage::edges::{
 };
 use crate::stage::energy::{self, DataBlur, DataTerm, EnergyParams};
 use crate::stage::hysteresis;
-use crate::stage::implicit::{self, ImplicitParams, LazyImplicit, OrientedPoint};
+use crate::stage::implicit::{self, ImplicitParams, OrientedPoint};
 use crate::stage::iso::{self, IsoField};
 use crate::stage::offsets::{self, EdgeInput, OffsetParams, PackedOffset, Stop};
 use crate::stage::regions::{self, RegionBrick};
@@ -997,17 +997,20 @@ fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
                     }
                     let id = 2 * k as u64;
                     let n = e.n.map(f64::from);
+                    let slab = res.thin_shifts.binary_search_by_key(&k, |t| t.0).is_ok();
                     out.push(OrientedPoint {
                         id,
                         pos: e.p,
                         normal: n,
                         material: l[0],
+                        slab,
                     });
                     out.push(OrientedPoint {
                         id: id + 1,
                         pos: e.p,
                         normal: n.map(|c| -c),
                         material: l[1],
+                        slab,
                     });
                 }
             }
@@ -1045,9 +1048,16 @@ pub fn mesh_edges_in(
     let dims = info.dims;
     let n = cfg.materials.len();
     let values: Vec<f64> = cfg.materials.iter().map(|m| m.value).collect();
+    // The labels from the plain partition of unity, the crossings from the slabbed one
+    // (implicit.rs, "Slab").
     let iparams = ImplicitParams {
         spacing: info.spacing,
         n_materials: n,
+        slab: 0.0,
+    };
+    let cross_params = ImplicitParams {
+        slab: implicit::SLAB,
+        ..iparams.clone()
     };
     let reach = iparams.reach();
     let mut report = MeshReport::default();
@@ -1132,8 +1142,11 @@ pub fn mesh_edges_in(
             let labels = regions::final_labels(&grid, &regions, &run_labels, &lext);
             let core_final: Vec<u8> = core.points().map(|p| labels[lext.offset_of(p)]).collect();
             let fext = contour::field_extent(&core, dims);
-            let field =
-                LazyImplicit::new(oriented_points(res, &fext.pad_by(reach)), &fext, &iparams);
+            let field = implicit::CrossingField::new(
+                oriented_points(res, &fext.pad_by(reach)),
+                &fext,
+                &cross_params,
+            );
             let out = contour::contour_brick(
                 &core,
                 dims,

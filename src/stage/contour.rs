@@ -120,6 +120,12 @@ pub trait ImplicitField {
     /// [`Self::value`] will then be asked (some more than once): a field that evaluates on
     /// demand may evaluate them all in one pass. The default does nothing.
     fn prepare(&self, _points: &[[i64; 3]]) {}
+    /// A second field for the crossings where this one disagrees with the labels (`a < 0`
+    /// or `b < 0`): its crossing and normal are taken there if it agrees. The default has
+    /// none.
+    fn fallback(&self) -> Option<&dyn ImplicitField> {
+        None
+    }
 }
 
 /// Label stencil radius: cells around owned edges reach one point below the core, cell
@@ -199,6 +205,10 @@ pub struct ContourStats {
     pub midpoint_fallbacks: u64,
     /// Crossings where the labels disagree with the `f`s (clamped into the edge).
     pub inconsistent_crossings: u64,
+    /// Crossings taken from the field's fallback, where the field disagreed with the labels
+    /// and the fallback did not ([`ImplicitField::fallback`]).
+    #[serde(default)]
+    pub fallback_crossings: u64,
     /// Crossings whose normal is the edge direction (gradient undefined or zero).
     pub normal_fallbacks: u64,
     /// Cell vertices whose QEF minimum lay outside the cell.
@@ -218,6 +228,7 @@ impl std::ops::AddAssign for ContourStats {
         self.cap_crossings += o.cap_crossings;
         self.midpoint_fallbacks += o.midpoint_fallbacks;
         self.inconsistent_crossings += o.inconsistent_crossings;
+        self.fallback_crossings += o.fallback_crossings;
         self.normal_fallbacks += o.normal_fallbacks;
         self.clamped_vertices += o.clamped_vertices;
         self.separated_vertices += o.separated_vertices;
@@ -855,29 +866,46 @@ impl Ctx<'_> {
                 normal: axis,
             };
         }
-        let f = |j: u8, v: [i64; 3]| self.field.value(j, v).map(f64::from);
-        let t = match (f(j1, p), f(j2, p), f(j1, q), f(j2, q)) {
-            (Some(f1p), Some(f2p), Some(f1q), Some(f2q)) => {
-                let (ea, eb) = (f1p - f2p, f2q - f1q);
-                let sum = ea + eb;
-                if ea >= 0.0 && eb >= 0.0 && sum > 0.0 && sum.is_finite() {
-                    ea / sum
-                } else {
-                    st.inconsistent_crossings += 1;
-                    if sum.is_finite() && sum != 0.0 && (ea / sum).is_finite() {
-                        (ea / sum).clamp(0.0, 1.0)
+        // The zero of `f_j1 − f_j2` along the edge: `Ok(t)` where the field agrees with
+        // the labels, `Err(t)` clamped where it does not, `None` where an `f` is undefined.
+        let zero = |field: &dyn ImplicitField| {
+            let f = |j: u8, v: [i64; 3]| field.value(j, v).map(f64::from);
+            match (f(j1, p), f(j2, p), f(j1, q), f(j2, q)) {
+                (Some(f1p), Some(f2p), Some(f1q), Some(f2q)) => {
+                    let (ea, eb) = (f1p - f2p, f2q - f1q);
+                    let sum = ea + eb;
+                    Some(if ea >= 0.0 && eb >= 0.0 && sum > 0.0 && sum.is_finite() {
+                        Ok(ea / sum)
+                    } else if sum.is_finite() && sum != 0.0 && (ea / sum).is_finite() {
+                        Err((ea / sum).clamp(0.0, 1.0))
                     } else {
-                        0.5
-                    }
+                        Err(0.5)
+                    })
                 }
+                _ => None,
             }
-            _ => {
+        };
+        let mut field = self.field;
+        let t = match zero(field) {
+            Some(Ok(t)) => t,
+            Some(Err(t)) => match self.field.fallback().map(|fb| (fb, zero(fb))) {
+                Some((fb, Some(Ok(t)))) => {
+                    st.fallback_crossings += 1;
+                    field = fb;
+                    t
+                }
+                _ => {
+                    st.inconsistent_crossings += 1;
+                    t
+                }
+            },
+            None => {
                 st.midpoint_fallbacks += 1;
                 0.5
             }
         };
         let pos = at(t.clamp(CROSSING_MARGIN, 1.0 - CROSSING_MARGIN));
-        let g = match (self.field.gradient(j1, pos), self.field.gradient(j2, pos)) {
+        let g = match (field.gradient(j1, pos), field.gradient(j2, pos)) {
             (Some(g1), Some(g2)) => {
                 let n: [f64; 3] = std::array::from_fn(|i| g1[i] - g2[i]);
                 let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();

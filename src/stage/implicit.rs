@@ -30,6 +30,24 @@
 //! within half a voxel of the surface 0.20 → 0.04 voxel. A blur-rounded sharp rim is
 //! curved in the data and is followed as such.
 //!
+//! **Slab (beyond the paper).** The two faces of a part thinner than the support lie within
+//! `R` of each other, and each face's planes reach across the part: at a grid point of the
+//! air just beside a 1.5-voxel wall, the far face's points say "half a voxel outside" and
+//! the near face's "two voxels inside", so `f_j` there averages to the wrong side and both
+//! faces of the wall drift outward (on a cone-beam scan of a hollow aluminium sphere with a
+//! 1.5-voxel wall, the mesh's inner face sat 0.34 voxel inside the cavity where its
+//! edge-points sat 0.17 inside it). So the term of a point placed on a thin part's face
+//! (`OrientedPoint::slab`: the offset stage's thin shift) is weighted, beyond `w(r)`, by
+//! `s(v) = 1/(1 + v⁴/T⁴)` of its own value `v = φ_p(x)` (`T =` [`SLAB`]`·d`): a grid point
+//! hears a face whose surface passes near it, and hardly the part's other face `w` further
+//! on (`s = 0.06` at `v = 2T`). Each face's own points agree on `v`, so a plane's `f` is
+//! unchanged; `s` is even and smooth in `v`, so `∇f` stays continuous. Only the crossings
+//! and their normals are taken from the slabbed functions ([`CrossingField`]): the labels
+//! keep the plain ones (slabbed labels broke thin fins into more pieces), and where the
+//! slabbed functions disagree with a crossing's labels, the plain ones place it. On the
+//! hollow sphere the median vertex error drops 0.126 → 0.091 voxel; on the other
+//! reconstructed fixtures it moves by at most 0.002.
+//!
 //! evaluated at the grid points of a brick, and the compound label `l(x) = argmax_j f_j(x)`
 //! over the materials whose `f_j` is defined (some point of `P_j` within `R`).
 //!
@@ -77,12 +95,16 @@ pub struct OrientedPoint {
     /// Unit normal into the material, in physical space.
     pub normal: [f64; 3],
     pub material: u8,
+    /// Whether the point's term is slabbed (module docs, "Slab"): a thin part's face.
+    pub slab: bool,
 }
 
 #[derive(Clone, Debug)]
 pub struct ImplicitParams {
     pub spacing: [f64; 3],
     pub n_materials: usize,
+    /// The slab `T` of the points' terms, in `d` (module docs, "Slab"); 0 for none.
+    pub slab: f64,
 }
 
 impl ImplicitParams {
@@ -93,6 +115,15 @@ impl ImplicitParams {
 
     pub fn support(&self) -> f64 {
         SUPPORT * self.d()
+    }
+
+    /// `1/T⁴` of the slab weight (0 where there is no slab).
+    fn slab_scale(&self) -> f64 {
+        if self.slab > 0.0 {
+            1.0 / (self.slab * self.d()).powi(4)
+        } else {
+            0.0
+        }
     }
 
     /// Voxels along each axis within which a point can reach a grid point, or be the
@@ -123,6 +154,18 @@ fn weight(r: f64, big_r: f64, d: f64) -> (f64, f64) {
     )
 }
 
+/// The slab `T` of a thin part's point's term, in `d` (module docs, "Slab").
+pub const SLAB: f64 = 1.0;
+
+/// The slab weight `s(v) = 1/(1 + v⁴/T⁴)` of a term whose surface lies `v` from the grid
+/// point, and `ds/dv`.
+#[inline]
+fn slab_weight(v: f64, inv_t4: f64) -> (f64, f64) {
+    let v2 = v * v;
+    let u = 1.0 / (1.0 + v2 * v2 * inv_t4);
+    (u, -4.0 * v2 * v * inv_t4 * u * u)
+}
+
 /// Squared distances above `R²·FAR` are beyond the support whatever the rounding of the
 /// square root, so the exact test `√s ≥ R` is only taken below.
 const FAR: f64 = 1.0 + 1e-9;
@@ -141,6 +184,8 @@ struct Site {
     normal: [[f64; 3]; 2],
     material: [u8; 2],
     members: usize,
+    /// [`OrientedPoint::slab`] of the site's points.
+    slab: bool,
     /// The grid points the scatter reaches from this site, `[lo, hi)` per axis (the
     /// gather tests the same bounds, so both see exactly the same points).
     lo: [i64; 3],
@@ -181,7 +226,7 @@ impl Site {
         &self,
         d: [f64; 3],
         rr: f64,
-        (far2, big_r, grid_d): (f64, f64, f64),
+        (far2, big_r, grid_d, slab): (f64, f64, f64, f64),
         n: usize,
         mut add: impl FnMut(usize, usize, f32, f32),
     ) {
@@ -194,6 +239,7 @@ impl Site {
         }
         let (w, _) = weight(r, big_r, grid_d);
         let q = quadratic(&self.shape, d).0;
+        let slab = if self.slab { slab } else { 0.0 };
         for k in 0..self.members {
             let m = self.material[k] as usize;
             if m >= n {
@@ -201,7 +247,8 @@ impl Site {
             }
             let nk = self.normal[k];
             let val = nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2] - 0.5 * self.side(k) * q;
-            add(k, m, (w * val) as f32, w as f32);
+            let wk = w * slab_weight(val, slab).0;
+            add(k, m, (wk * val) as f32, wk as f32);
         }
     }
 }
@@ -239,6 +286,7 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) 
             normal: [p.normal, q.normal],
             material: [p.material, q.material],
             members: 1 + pair.is_some() as usize,
+            slab: p.slab,
             lo: std::array::from_fn(|a| (p.pos[a] - big_r / sp[a]).ceil() as i64),
             hi: std::array::from_fn(|a| (p.pos[a] + big_r / sp[a]).floor() as i64 + 1),
             cell: std::array::from_fn(|a| p.pos[a].floor() as i64),
@@ -493,6 +541,7 @@ impl Bins {
             let rr = r.max(MIN_R_FRACTION * d);
             let dr: [f64; 3] = std::array::from_fn(|a| dv[a] / rr);
             let (q, kd) = quadratic(&p.shape, dv);
+            let slab = if p.slab { params.slab_scale() } else { 0.0 };
             for k in 0..p.members {
                 let m = p.material[k] as usize;
                 if m >= n {
@@ -501,12 +550,16 @@ impl Bins {
                 let nk = p.normal[k];
                 let side = p.side(k);
                 let val = nk[0] * dv[0] + nk[1] * dv[1] + nk[2] * dv[2] - 0.5 * side * q;
+                let (sv, dsv) = slab_weight(val, slab);
+                let wk = w * sv;
                 let s = &mut acc[m];
-                s[0] += w * val;
-                s[1] += w;
+                s[0] += wk * val;
+                s[1] += wk;
                 for a in 0..3 {
-                    s[2 + a] += dw * dr[a] * val + w * (nk[a] - side * kd[a]);
-                    s[5 + a] += dw * dr[a];
+                    let dval = nk[a] - side * kd[a];
+                    let dwk = dw * dr[a] * sv + w * dsv * dval;
+                    s[2 + a] += dwk * val + wk * dval;
+                    s[5 + a] += dwk;
                 }
             }
         });
@@ -545,6 +598,7 @@ impl Bins {
             std::array::from_fn(|a| (x[a] + big_r / sp[a]).floor() as i64 + 2),
         );
         let far2 = r2 * FAR;
+        let slab = params.slab_scale();
         buf.clear();
         // Rows of cells at least R away hold no site within R (the distances computed from
         // the sites are no smaller than the gaps computed from the cells).
@@ -559,9 +613,13 @@ impl Bins {
             }
             let dx = (x[0] - s.pos[0]) * sp[0];
             let rr = dx * dx + dy * dy + dz * dz;
-            s.splat([dx, dy, dz], rr, (far2, big_r, d), n, |k, m, num, den| {
-                buf.push((s.id + k as u64, m as u8, num, den))
-            });
+            s.splat(
+                [dx, dy, dz],
+                rr,
+                (far2, big_r, d, slab),
+                n,
+                |k, m, num, den| buf.push((s.id + k as u64, m as u8, num, den)),
+            );
         });
         // Cells are visited in space order; the sums need id order.
         buf.sort_unstable_by_key(|c| c.0);
@@ -620,6 +678,7 @@ pub fn evaluate(
     let stride = n * TILE_LEN * 2;
     let mut pool: Vec<f32> = Vec::new();
     let far2 = r2 * FAR;
+    let slab = params.slab_scale();
     // Sites in ascending id: each grid point's sums receive their points in id order.
     for s in &sites {
         if s.material[..s.members].iter().all(|&m| m as usize >= n) {
@@ -645,16 +704,22 @@ pub fn evaluate(
                     let lx = x - extent.min[0];
                     let t = (trow + lx / TILE) as usize;
                     let cell = 2 * (orow + lx % TILE) as usize;
-                    s.splat([dx, dy, dz], rr, (far2, big_r, d), n, |_, m, num, den| {
-                        // A tile's sums are made when a site first reaches it.
-                        if tile_at[t] == NO_TILE {
-                            tile_at[t] = (pool.len() / stride) as u32;
-                            pool.resize(pool.len() + stride, 0.0);
-                        }
-                        let i = tile_at[t] as usize * stride + cell + 2 * m * TILE_LEN;
-                        pool[i] += num;
-                        pool[i + 1] += den;
-                    });
+                    s.splat(
+                        [dx, dy, dz],
+                        rr,
+                        (far2, big_r, d, slab),
+                        n,
+                        |_, m, num, den| {
+                            // A tile's sums are made when a site first reaches it.
+                            if tile_at[t] == NO_TILE {
+                                tile_at[t] = (pool.len() / stride) as u32;
+                                pool.resize(pool.len() + stride, 0.0);
+                            }
+                            let i = tile_at[t] as usize * stride + cell + 2 * m * TILE_LEN;
+                            pool[i] += num;
+                            pool[i + 1] += den;
+                        },
+                    );
                 }
             }
         }
@@ -993,6 +1058,7 @@ impl LazyImplicit {
         let sp = self.params.spacing;
         let e = self.extent;
         let far2 = r2 * FAR;
+        let slab = self.params.slab_scale();
         let ts = c.tiles_shape;
         let stride = n * LAZY_TILE_LEN;
         for &i in &self.by_id {
@@ -1020,11 +1086,17 @@ impl LazyImplicit {
                         let dx = (x as f64 - s.pos[0]) * sp[0];
                         let rr = dx * dx + dy * dy + dz * dz;
                         let batch = &mut c.batch;
-                        s.splat([dx, dy, dz], rr, (far2, big_r, d), n, |_, m, num, den| {
-                            let b = &mut batch[slot + m];
-                            b.0 += num;
-                            b.1 += den;
-                        });
+                        s.splat(
+                            [dx, dy, dz],
+                            rr,
+                            (far2, big_r, d, slab),
+                            n,
+                            |_, m, num, den| {
+                                let b = &mut batch[slot + m];
+                                b.0 += num;
+                                b.1 += den;
+                            },
+                        );
                     }
                 }
             }
@@ -1086,6 +1158,50 @@ impl ImplicitField for LazyImplicit {
     }
 }
 
+/// The contouring's field (module docs, "Slab"): the slabbed `f_j` for the crossings and
+/// their normals, and where they disagree with the labels (which come from the plain
+/// `f_j`), the plain ones. Without a slabbed point the two are one field.
+pub struct CrossingField {
+    slabbed: LazyImplicit,
+    plain: Option<LazyImplicit>,
+}
+
+impl CrossingField {
+    /// `params.slab` for the slabbed field, none for the plain one; `points` as for
+    /// [`LazyImplicit::new`].
+    pub fn new(points: Vec<OrientedPoint>, extent: &Extent, params: &ImplicitParams) -> Self {
+        let plain = (params.slab > 0.0 && points.iter().any(|p| p.slab)).then(|| {
+            let plain = ImplicitParams {
+                slab: 0.0,
+                ..params.clone()
+            };
+            LazyImplicit::new(points.clone(), extent, &plain)
+        });
+        CrossingField {
+            slabbed: LazyImplicit::new(points, extent, params),
+            plain,
+        }
+    }
+}
+
+impl ImplicitField for CrossingField {
+    fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
+        self.slabbed.value(j, p)
+    }
+
+    fn prepare(&self, points: &[[i64; 3]]) {
+        self.slabbed.evaluate_at(points);
+    }
+
+    fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]> {
+        ImplicitField::gradient(&self.slabbed, j, x)
+    }
+
+    fn fallback(&self) -> Option<&dyn ImplicitField> {
+        self.plain.as_ref().map(|p| p as &dyn ImplicitField)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1094,6 +1210,7 @@ mod tests {
         ImplicitParams {
             spacing: [1.0; 3],
             n_materials: 2,
+            slab: SLAB,
         }
     }
 
@@ -1112,12 +1229,14 @@ mod tests {
                     pos,
                     normal: n,
                     material: 1,
+                    slab: false,
                 });
                 out.push(OrientedPoint {
                     id: id + 1,
                     pos,
                     normal: [-n[0], -n[1], -n[2]],
                     material: 0,
+                    slab: false,
                 });
                 id += 2;
             }
@@ -1168,12 +1287,14 @@ mod tests {
                 pos,
                 normal: u.map(|v| -v),
                 material: 1,
+                slab: false,
             });
             out.push(OrientedPoint {
                 id: id + 1,
                 pos,
                 normal: u,
                 material: 0,
+                slab: false,
             });
         }
         out
@@ -1239,6 +1360,7 @@ mod tests {
                 pos,
                 normal: v.map(|c| c / l),
                 material: (id % 2) as u8,
+                slab: false,
             });
         }
         let whole = Extent::new([0, 0, 0], [20, 20, 20]);
@@ -1293,11 +1415,14 @@ mod tests {
             let n = v.map(|c| c / l);
             let a = (rnd() * 3.0) as u8;
             let b = (a + 1 + (rnd() * 2.0) as u8) % 3;
+            // A third of the sites on a thin part's face (the slab).
+            let slab = k % 3 == 0;
             pts.push(OrientedPoint {
                 id: 2 * k,
                 pos,
                 normal: n,
                 material: a,
+                slab,
             });
             match (rnd() * 10.0) as u32 {
                 0 => {} // a lone point
@@ -1306,12 +1431,14 @@ mod tests {
                     pos,
                     normal: n.map(|c| -c),
                     material: 7, // beyond n_materials: ignored
+                    slab,
                 }),
                 _ => pts.push(OrientedPoint {
                     id: 2 * k + 1,
                     pos,
                     normal: n.map(|c| -c),
                     material: b,
+                    slab,
                 }),
             }
         }
@@ -1324,6 +1451,7 @@ mod tests {
             let params = ImplicitParams {
                 spacing,
                 n_materials: 3,
+                slab: SLAB,
             };
             let pts = random_points(500, 22.0, seed);
             let e = Extent::new([2, 1, 3], [19, 21, 17]);
@@ -1386,6 +1514,7 @@ mod tests {
         let params = ImplicitParams {
             spacing: [1.0, 1.2, 0.8],
             n_materials: 3,
+            slab: SLAB,
         };
         let pts = random_points(300, 16.0, 11);
         let e = Extent::new([0, 0, 0], [16, 14, 18]);
@@ -1401,9 +1530,12 @@ mod tests {
                     let r = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
                     if r < big_r {
                         let rr = r.max(MIN_R_FRACTION * d);
-                        let w = ((big_r - rr) / (big_r * (rr + SMOOTHING * d))).powi(2);
-                        num +=
-                            w * (q.normal[0] * dv[0] + q.normal[1] * dv[1] + q.normal[2] * dv[2]);
+                        let v = q.normal[0] * dv[0] + q.normal[1] * dv[1] + q.normal[2] * dv[2];
+                        let mut w = ((big_r - rr) / (big_r * (rr + SMOOTHING * d))).powi(2);
+                        if q.slab {
+                            w /= 1.0 + (v / (SLAB * d)).powi(4);
+                        }
+                        num += w * v;
                         den += w;
                     }
                 }
@@ -1426,6 +1558,7 @@ mod tests {
         let params = ImplicitParams {
             spacing: [1.0; 3],
             n_materials: 3,
+            slab: SLAB,
         };
         // An extent whose shape is no multiple of the tile, sparsely covered.
         let e = Extent::new([-3, 2, 1], [27, 13, 30]);
@@ -1449,12 +1582,14 @@ mod tests {
                 pos: [5.0, 5.0, 5.0],
                 normal: [0.0, 0.0, 1.0],
                 material: 1,
+                slab: false,
             },
             OrientedPoint {
                 id: 1,
                 pos: [5.5, 5.0, 5.0],
                 normal: [0.0, 1.0, 0.0],
                 material: 1,
+                slab: false,
             },
         ];
         let e = Extent::new([0, 0, 0], [12, 12, 12]);
@@ -1466,5 +1601,116 @@ mod tests {
             "3d away is outside the open support"
         );
         assert!(b.value(0, [5, 5, 5]).is_none());
+    }
+
+    /// Both faces of a plate `[0, w)` along x (material 1 inside, 0 outside), points on a
+    /// jittered lattice of each face.
+    fn plate_points(w: f64, slab: bool) -> Vec<OrientedPoint> {
+        let mut out = Vec::new();
+        let mut id = 0;
+        for (x, nx) in [(0.0, 1.0), (w, -1.0)] {
+            for z in -6..18 {
+                for y in -6..18 {
+                    let pos = [x, y as f64 + 0.3, z as f64 - 0.2];
+                    for (normal, material) in [([nx, 0.0, 0.0], 1), ([-nx, 0.0, 0.0], 0)] {
+                        out.push(OrientedPoint {
+                            id,
+                            pos,
+                            normal,
+                            material,
+                            slab,
+                        });
+                        id += 1;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_slab_keeps_a_thin_plates_faces_apart() {
+        // A 1.5-voxel plate: without the slab each face's planes reach across it and the
+        // zeros of f_1 − f_0 move outward (−0.13 and 1.63); with it, the faces stay within
+        // a few hundredths of a voxel of their places.
+        let w = 1.5;
+        let e = Extent::new([-4, 0, 0], [6, 12, 12]);
+        let zero_near = |f: &LazyImplicit, x0: i64| -> f64 {
+            // The crossing on the grid edge (x0, x0 + 1) at y = z = 6.
+            let h = |x: i64| {
+                let p = [x, 6, 6];
+                f.value(1, p).unwrap() as f64 - f.value(0, p).unwrap() as f64
+            };
+            let (a, b) = (h(x0), h(x0 + 1));
+            assert!(a * b < 0.0, "no crossing on ({x0}, {})", x0 + 1);
+            x0 as f64 + a / (a - b)
+        };
+        let slabbed = ImplicitParams {
+            slab: SLAB,
+            ..params()
+        };
+        let with = LazyImplicit::new(plate_points(w, true), &e, &slabbed);
+        let without = LazyImplicit::new(plate_points(w, false), &e, &slabbed);
+        let (lo, hi) = (zero_near(&with, -1), zero_near(&with, 1));
+        assert!(lo.abs() < 0.05 && (hi - w).abs() < 0.05, "slab: {lo} {hi}");
+        // Unslabbed points see no slab whatever the params say.
+        match (zero_near_opt(&without, -1), zero_near_opt(&without, 1)) {
+            (Some(lo), Some(hi)) => assert!(hi - lo > w + 0.2, "plain: {lo} {hi}"),
+            other => panic!("plain: the plate's faces vanished: {other:?}"),
+        }
+    }
+
+    /// [`the_slab_keeps_a_thin_plates_faces_apart`]'s crossing, or `None` where the edge has
+    /// none.
+    fn zero_near_opt(f: &LazyImplicit, x0: i64) -> Option<f64> {
+        let h = |x: i64| {
+            let p = [x, 6, 6];
+            Some(f.value(1, p)? as f64 - f.value(0, p)? as f64)
+        };
+        let (a, b) = (h(x0)?, h(x0 + 1)?);
+        (a * b < 0.0).then(|| x0 as f64 + a / (a - b))
+    }
+
+    #[test]
+    fn slabbed_gradients_are_the_derivatives_of_the_values() {
+        // Central differences of f along each axis against ∇f, at points between grid
+        // points, on random slabbed and plain points.
+        let params = ImplicitParams {
+            spacing: [1.0, 1.1, 0.9],
+            n_materials: 3,
+            slab: SLAB,
+        };
+        let pts = random_points(400, 16.0, 21);
+        let e = Extent::new([2, 2, 2], [14, 14, 14]);
+        let f = evaluate(pts, &e, &params);
+        let h = 1e-5;
+        let mut checked = 0;
+        for (k, p) in e.points().enumerate().step_by(11) {
+            let x = p.map(|c| c as f64 + 0.31 + 0.02 * (k % 5) as f64);
+            for j in 0..3u8 {
+                let Some((_, g)) = f.value_and_gradient(j, x) else {
+                    continue;
+                };
+                for a in 0..3 {
+                    let at = |t: f64| {
+                        let mut y = x;
+                        y[a] += t;
+                        f.value_and_gradient(j, y).map(|v| v.0)
+                    };
+                    let (Some(up), Some(down)) = (at(h), at(-h)) else {
+                        continue;
+                    };
+                    // Per physical unit: the step is h voxels, h·spacing physical.
+                    let fd = (up - down) / (2.0 * h * params.spacing[a]);
+                    assert!(
+                        (fd - g[a]).abs() < 1e-4 * (1.0 + g[a].abs()),
+                        "{x:?} {j} axis {a}: {fd} vs {}",
+                        g[a]
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 500, "{checked}");
     }
 }
