@@ -97,6 +97,7 @@ fn bench(c: &mut Criterion) {
         spacing: [1.0; 3],
         n_materials: 3,
         slab: 0.0,
+        smoothing: ctmesh::stage::implicit::SMOOTHING,
     };
     let volume = Extent::from_dims(DIMS);
     let voxels = volume.len();

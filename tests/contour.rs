@@ -1490,3 +1490,62 @@ fn stl_per_material_is_closed_oriented_outward_and_named_after_the_material() {
         );
     }
 }
+
+/// A field with a second field for the crossings it disagrees with the labels on.
+struct WithFallback {
+    field: Analytic,
+    fallback: Option<Analytic>,
+}
+
+impl ImplicitField for WithFallback {
+    fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
+        self.field.value(j, p)
+    }
+    fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]> {
+        self.field.gradient(j, x)
+    }
+    fn fallback(&self) -> Option<&dyn ImplicitField> {
+        self.fallback.as_ref().map(|f| f as &dyn ImplicitField)
+    }
+}
+
+/// Two materials split by the plane `x = c`, material 1 beyond it.
+fn x_plane(c: f64) -> Analytic {
+    plane_field([1.0, 0.0, 0.0], [c, 0.0, 0.0])
+}
+
+#[test]
+fn a_crossing_the_field_disagrees_with_is_placed_by_its_fallback() {
+    // Labels from the plane x = 3.3; the field's plane lies at x = 5.7, so on the crossed
+    // edges (3, 4) it says both ends are material 0. Without a fallback the crossings clamp
+    // to the edge's end; with the labels' own plane as the fallback they sit on it.
+    let dims = [9, 6, 6];
+    let labels = argmax_labels(dims, &x_plane(3.3), 2);
+    let params = ContourParams {
+        outside: Outside::Open,
+        ..ContourParams::default()
+    };
+    let run = |fallback: Option<Analytic>| {
+        let f = WithFallback {
+            field: x_plane(5.7),
+            fallback,
+        };
+        mesh_of(dims, &labels, &f, &params)
+    };
+    let (alone, s) = run(None);
+    assert!(
+        s.inconsistent_crossings > 0 && s.fallback_crossings == 0,
+        "{s:?}"
+    );
+    assert!(
+        alone.vertices.iter().all(|v| v[0] > 3.99),
+        "clamped to the edges' ends"
+    );
+    let (mesh, s) = run(Some(x_plane(3.3)));
+    assert_eq!(s.inconsistent_crossings, 0, "{s:?}");
+    assert_eq!(s.fallback_crossings, s.crossings - s.cap_crossings, "{s:?}");
+    assert!(!mesh.vertices.is_empty());
+    for v in &mesh.vertices {
+        assert!((v[0] - 3.3).abs() < 1e-4, "{v:?}");
+    }
+}

@@ -103,38 +103,34 @@ const OPEN: &[Open] = &[
     // intensities, not their logarithm), and the curvature-corrected surface no longer
     // offsets that with the outward bias of flat planes on a convex surface.
     Open {
-        median: Some(0.150),
+        median: Some(0.140),
         ..open("ctl_air_plastic_i0_1e3")
     },
     Open {
-        median: Some(0.076),
-        ..open("ctl_air_plastic_i0_1e4")
-    },
-    Open {
-        median: Some(0.118),
+        median: Some(0.112),
         ..open("ctl_air_al_i0_1e3")
     },
     Open {
-        median: Some(0.050),
+        median: Some(0.046),
         ..open("ctl_air_al_i0_1e4")
     },
     Open {
-        median: Some(0.042),
+        median: Some(0.040),
         ..open("ctl_air_al_i0_1e5")
     },
     // A box's sharp edges: dual contouring of ISO50's crossings keeps them sharper.
     Open {
-        spurious: Some(0.0125),
-        labels: Some(0.955),
-        median: Some(0.225),
+        spurious: Some(0.011),
+        labels: Some(0.965),
+        median: Some(0.216),
         ..open("ctl_plastic_al_i0_1e3")
     },
     Open {
-        median: Some(0.076),
+        median: Some(0.072),
         ..open("ctl_plastic_al_i0_1e4")
     },
     Open {
-        median: Some(0.036),
+        median: Some(0.034),
         ..open("ctl_plastic_al_i0_1e5")
     },
     // Metal streaks: edge-points along the streaks.
@@ -144,8 +140,8 @@ const OPEN: &[Open] = &[
         ..open("steel_in_plastic")
     },
     Open {
-        spurious: Some(0.03),
-        labels: Some(0.965),
+        spurious: Some(0.027),
+        labels: Some(0.968),
         ..open("steel_in_al")
     },
     Open {
@@ -154,8 +150,8 @@ const OPEN: &[Open] = &[
     },
     Open {
         components: Some(5),
-        spurious: Some(0.025),
-        labels: Some(0.955),
+        spurious: Some(0.022),
+        labels: Some(0.958),
         ..open("cone_steel_al_poly")
     },
     // Thin walls next to thin gaps, a thin shell, wires: parts under a voxel cannot be held
@@ -164,7 +160,7 @@ const OPEN: &[Open] = &[
     Open {
         components: Some(16),
         spurious: Some(0.027),
-        median: Some(0.32),
+        median: Some(0.315),
         ..open("thin_fins")
     },
     Open {
@@ -172,11 +168,11 @@ const OPEN: &[Open] = &[
         ..open("thin_fins_tight")
     },
     Open {
-        median: Some(0.10),
+        median: Some(0.085),
         ..open("thin_shell")
     },
     Open {
-        median: Some(0.16),
+        median: Some(0.145),
         ..open("wire")
     },
 ];

@@ -1048,15 +1048,17 @@ pub fn mesh_edges_in(
     let dims = info.dims;
     let n = cfg.materials.len();
     let values: Vec<f64> = cfg.materials.iter().map(|m| m.value).collect();
-    // The labels from the plain partition of unity, the crossings from the slabbed one
-    // (implicit.rs, "Slab").
+    // The labels from the plain partition of unity; the crossings from a smoother one, whose
+    // thin parts' faces are slabbed (implicit.rs, "Crossings").
     let iparams = ImplicitParams {
         spacing: info.spacing,
         n_materials: n,
         slab: 0.0,
+        smoothing: implicit::SMOOTHING,
     };
     let cross_params = ImplicitParams {
         slab: implicit::SLAB,
+        smoothing: implicit::CROSSING_SMOOTHING,
         ..iparams.clone()
     };
     let reach = iparams.reach();
@@ -1146,6 +1148,7 @@ pub fn mesh_edges_in(
                 oriented_points(res, &fext.pad_by(reach)),
                 &fext,
                 &cross_params,
+                &iparams,
             );
             let out = contour::contour_brick(
                 &core,

@@ -12,8 +12,10 @@
 //! weight is bounded and `f_j` averages the points within about `ε` of `x`: a plane is
 //! unchanged (its points' planes agree), and the vertex error drops on curved and noisy
 //! surfaces (sphere of radius 20 at PSF 1, median 0.037 → 0.025 voxel; an FBP scan of an
-//! aluminium cylinder at I0 = 10⁵, 0.036 → 0.032). Wider averaging rounds a box's edges
-//! more than ISO50 does, so `ε` stays half a voxel.
+//! aluminium cylinder at I0 = 10⁵, 0.036 → 0.032). For the labels `ε` stays half a voxel:
+//! wider, an isolated grid point where a blurred steel–air edge passes aluminium's values
+//! flips to aluminium (a speck on the `part` phantom). The crossings use a wider one
+//! (below, "Crossings").
 //!
 //! **Curvature.** A point's plane `ñ·(x − p)` is the surface only where it is flat: on a
 //! convex part every neighbour's plane lies outside the surface, and their average puts the
@@ -30,23 +32,34 @@
 //! within half a voxel of the surface 0.20 → 0.04 voxel. A blur-rounded sharp rim is
 //! curved in the data and is followed as such.
 //!
-//! **Slab (beyond the paper).** The two faces of a part thinner than the support lie within
-//! `R` of each other, and each face's planes reach across the part: at a grid point of the
-//! air just beside a 1.5-voxel wall, the far face's points say "half a voxel outside" and
-//! the near face's "two voxels inside", so `f_j` there averages to the wrong side and both
-//! faces of the wall drift outward (on a cone-beam scan of a hollow aluminium sphere with a
-//! 1.5-voxel wall, the mesh's inner face sat 0.34 voxel inside the cavity where its
-//! edge-points sat 0.17 inside it). So the term of a point placed on a thin part's face
-//! (`OrientedPoint::slab`: the offset stage's thin shift) is weighted, beyond `w(r)`, by
-//! `s(v) = 1/(1 + v⁴/T⁴)` of its own value `v = φ_p(x)` (`T =` [`SLAB`]`·d`): a grid point
-//! hears a face whose surface passes near it, and hardly the part's other face `w` further
-//! on (`s = 0.06` at `v = 2T`). Each face's own points agree on `v`, so a plane's `f` is
-//! unchanged; `s` is even and smooth in `v`, so `∇f` stays continuous. Only the crossings
-//! and their normals are taken from the slabbed functions ([`CrossingField`]): the labels
-//! keep the plain ones (slabbed labels broke thin fins into more pieces), and where the
-//! slabbed functions disagree with a crossing's labels, the plain ones place it. On the
-//! hollow sphere the median vertex error drops 0.126 → 0.091 voxel; on the other
-//! reconstructed fixtures it moves by at most 0.002.
+//! **Crossings (beyond the paper).** The labels and the crossings ask different things of
+//! `f_j`: the labels its sign at grid points, the crossings the place of its zero. So the
+//! contouring's functions ([`CrossingField`]) differ from the labels' in two ways.
+//!
+//! * A wider `ε =` [`CROSSING_SMOOTHING`]`·d`: the zero averages the edge-points of about a
+//!   voxel and a half around it rather than following each one. On the reconstructed
+//!   fixtures median vertex error 0.140 → 0.137 voxel (air–plastic, I0 = 10³), 0.071 →
+//!   0.067 (10⁴; ISO50 0.070), 0.111 → 0.108 (air–aluminium, 10³), a wire 0.151 → 0.143,
+//!   95th percentiles down by 0.01–0.05; labels, components and the phantoms' figures
+//!   unchanged within 0.003.
+//! * A *slab* for a thin part's faces. Its two faces lie within `R` of each other, and each
+//!   face's planes reach across the part: at a grid point of the air just beside a
+//!   1.5-voxel wall, the far face's points say "two voxels inside" and the near face's
+//!   "half a voxel outside", so the zero moves outward and the wall comes out too thick (on
+//!   a cone-beam scan of a hollow aluminium sphere with a 1.5-voxel wall, the mesh's inner
+//!   face sat 0.34 voxel inside the cavity where its edge-points sat 0.17 inside it). So
+//!   the term of a point placed on a thin part's face (`OrientedPoint::slab`: the offset
+//!   stage's thin shift) is weighted, beyond `w(r)`, by `s(v) = 1/(1 + v⁴/T⁴)` of its own
+//!   value `v = φ_p(x)` (`T =` [`SLAB`]`·d`): a grid point hears a face whose surface
+//!   passes near it, and hardly the part's other face `w` further on (`s = 0.06` at
+//!   `v = 2T`). Each face's own points agree on `v`, so a plane's `f` is unchanged; `s` is
+//!   even and smooth in `v`, so `∇f` stays continuous. These points keep
+//!   `ε =` [`THIN_SMOOTHING`]`·d`: wider, the two faces blur into each other again. On the
+//!   hollow sphere median vertex error 0.126 → 0.081 voxel (ISO50 0.057, whose wall is
+//!   thinner than the area of the reconstructed wall says).
+//!
+//! Where a crossing's labels disagree with these functions (`a < 0` or `b < 0`), the
+//! labels' own functions place it ([`ImplicitField::fallback`]).
 //!
 //! evaluated at the grid points of a brick, and the compound label `l(x) = argmax_j f_j(x)`
 //! over the materials whose `f_j` is defined (some point of `P_j` within `R`).
@@ -95,7 +108,7 @@ pub struct OrientedPoint {
     /// Unit normal into the material, in physical space.
     pub normal: [f64; 3],
     pub material: u8,
-    /// Whether the point's term is slabbed (module docs, "Slab"): a thin part's face.
+    /// Whether the point's term is slabbed (module docs, "Crossings"): a thin part's face.
     pub slab: bool,
 }
 
@@ -103,8 +116,11 @@ pub struct OrientedPoint {
 pub struct ImplicitParams {
     pub spacing: [f64; 3],
     pub n_materials: usize,
-    /// The slab `T` of the points' terms, in `d` (module docs, "Slab"); 0 for none.
+    /// The slab `T` of the points' terms, in `d` (module docs, "Crossings"); 0 for none.
     pub slab: f64,
+    /// `ε` of the weight, in `d` (module docs), but for a thin part's face points
+    /// ([`THIN_SMOOTHING`]).
+    pub smoothing: f64,
 }
 
 impl ImplicitParams {
@@ -137,14 +153,18 @@ impl ImplicitParams {
 
 /// `ε = SMOOTHING · d` of the weight (module docs).
 pub const SMOOTHING: f64 = 0.5;
+/// `ε` of the crossings' functions, in `d` (module docs, "Crossings").
+pub const CROSSING_SMOOTHING: f64 = 1.5;
+/// `ε` of a thin part's face points whatever the functions' (module docs, "Crossings").
+pub const THIN_SMOOTHING: f64 = 0.5;
 
 /// The weight `w(r)` and `w'(r)` (module docs).
 #[inline]
-fn weight(r: f64, big_r: f64, d: f64) -> (f64, f64) {
+fn weight(r: f64, big_r: f64, d: f64, eps: f64) -> (f64, f64) {
     if r >= big_r {
         return (0.0, 0.0);
     }
-    let eps = SMOOTHING * d;
+    let eps = eps * d;
     let r = r.max(MIN_R_FRACTION * d);
     let re = r + eps;
     let q = (big_r - r) / (big_r * re);
@@ -154,7 +174,7 @@ fn weight(r: f64, big_r: f64, d: f64) -> (f64, f64) {
     )
 }
 
-/// The slab `T` of a thin part's point's term, in `d` (module docs, "Slab").
+/// The slab `T` of a thin part's point's term, in `d` (module docs, "Crossings").
 pub const SLAB: f64 = 1.0;
 
 /// The slab weight `s(v) = 1/(1 + v⁴/T⁴)` of a term whose surface lies `v` from the grid
@@ -226,7 +246,7 @@ impl Site {
         &self,
         d: [f64; 3],
         rr: f64,
-        (far2, big_r, grid_d, slab): (f64, f64, f64, f64),
+        (far2, big_r, grid_d, slab, smoothing): (f64, f64, f64, f64, f64),
         n: usize,
         mut add: impl FnMut(usize, usize, f32, f32),
     ) {
@@ -237,7 +257,8 @@ impl Site {
         if r >= big_r {
             return;
         }
-        let (w, _) = weight(r, big_r, grid_d);
+        let eps = if self.slab { THIN_SMOOTHING } else { smoothing };
+        let (w, _) = weight(r, big_r, grid_d, eps);
         let q = quadratic(&self.shape, d).0;
         let slab = if self.slab { slab } else { 0.0 };
         for k in 0..self.members {
@@ -431,6 +452,7 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
 
 /// Sites binned by voxel cell: sorted by cell (x fastest) and id within a cell, with the
 /// first site of every row of cells, so a ball is visited row by row without hashing.
+#[derive(Clone)]
 struct Bins {
     region: Extent,
     /// `row_start[r]..row_start[r + 1]`: the sites of row `r = y + ny·z` of the region.
@@ -537,7 +559,12 @@ impl Bins {
             if r >= big_r {
                 return;
             }
-            let (w, dw) = weight(r, big_r, d);
+            let eps = if p.slab {
+                THIN_SMOOTHING
+            } else {
+                params.smoothing
+            };
+            let (w, dw) = weight(r, big_r, d, eps);
             let rr = r.max(MIN_R_FRACTION * d);
             let dr: [f64; 3] = std::array::from_fn(|a| dv[a] / rr);
             let (q, kd) = quadratic(&p.shape, dv);
@@ -599,6 +626,7 @@ impl Bins {
         );
         let far2 = r2 * FAR;
         let slab = params.slab_scale();
+        let smoothing = params.smoothing;
         buf.clear();
         // Rows of cells at least R away hold no site within R (the distances computed from
         // the sites are no smaller than the gaps computed from the cells).
@@ -616,7 +644,7 @@ impl Bins {
             s.splat(
                 [dx, dy, dz],
                 rr,
-                (far2, big_r, d, slab),
+                (far2, big_r, d, slab, smoothing),
                 n,
                 |k, m, num, den| buf.push((s.id + k as u64, m as u8, num, den)),
             );
@@ -679,6 +707,7 @@ pub fn evaluate(
     let mut pool: Vec<f32> = Vec::new();
     let far2 = r2 * FAR;
     let slab = params.slab_scale();
+    let smoothing = params.smoothing;
     // Sites in ascending id: each grid point's sums receive their points in id order.
     for s in &sites {
         if s.material[..s.members].iter().all(|&m| m as usize >= n) {
@@ -707,7 +736,7 @@ pub fn evaluate(
                     s.splat(
                         [dx, dy, dz],
                         rr,
-                        (far2, big_r, d, slab),
+                        (far2, big_r, d, slab, smoothing),
                         n,
                         |_, m, num, den| {
                             // A tile's sums are made when a site first reaches it.
@@ -963,6 +992,20 @@ impl LazyImplicit {
         let bins = Bins::new(&sites, bins_region(extent, params));
         let mut by_id: Vec<u32> = (0..bins.sites.len() as u32).collect();
         by_id.sort_unstable_by_key(|&i| bins.sites[i as usize].id);
+        Self::of_bins(bins, by_id, extent, params)
+    }
+
+    /// The same points under other weights (`params` differing in `slab` and `smoothing`
+    /// only), without fitting their curvatures again.
+    pub fn sibling(&self, params: &ImplicitParams) -> Self {
+        debug_assert_eq!(
+            (self.params.spacing, self.params.n_materials),
+            (params.spacing, params.n_materials)
+        );
+        Self::of_bins(self.bins.clone(), self.by_id.clone(), &self.extent, params)
+    }
+
+    fn of_bins(bins: Bins, by_id: Vec<u32>, extent: &Extent, params: &ImplicitParams) -> Self {
         let ts: [i64; 3] =
             std::array::from_fn(|a| (extent.shape()[a] as i64 + LAZY_TILE - 1) / LAZY_TILE);
         LazyImplicit {
@@ -1059,6 +1102,7 @@ impl LazyImplicit {
         let e = self.extent;
         let far2 = r2 * FAR;
         let slab = self.params.slab_scale();
+        let smoothing = self.params.smoothing;
         let ts = c.tiles_shape;
         let stride = n * LAZY_TILE_LEN;
         for &i in &self.by_id {
@@ -1089,7 +1133,7 @@ impl LazyImplicit {
                         s.splat(
                             [dx, dy, dz],
                             rr,
-                            (far2, big_r, d, slab),
+                            (far2, big_r, d, slab, smoothing),
                             n,
                             |_, m, num, den| {
                                 let b = &mut batch[slot + m];
@@ -1158,29 +1202,25 @@ impl ImplicitField for LazyImplicit {
     }
 }
 
-/// The contouring's field (module docs, "Slab"): the slabbed `f_j` for the crossings and
-/// their normals, and where they disagree with the labels (which come from the plain
-/// `f_j`), the plain ones. Without a slabbed point the two are one field.
+/// The contouring's field (module docs, "Crossings"): the crossings' `f_j` for the
+/// crossings and their normals, and where they disagree with the labels, the labels' `f_j`.
 pub struct CrossingField {
     slabbed: LazyImplicit,
-    plain: Option<LazyImplicit>,
+    plain: LazyImplicit,
 }
 
 impl CrossingField {
-    /// `params.slab` for the slabbed field, none for the plain one; `points` as for
-    /// [`LazyImplicit::new`].
-    pub fn new(points: Vec<OrientedPoint>, extent: &Extent, params: &ImplicitParams) -> Self {
-        let plain = (params.slab > 0.0 && points.iter().any(|p| p.slab)).then(|| {
-            let plain = ImplicitParams {
-                slab: 0.0,
-                ..params.clone()
-            };
-            LazyImplicit::new(points.clone(), extent, &plain)
-        });
-        CrossingField {
-            slabbed: LazyImplicit::new(points, extent, params),
-            plain,
-        }
+    /// The crossings' functions under `params`, the labels' under `labels` (the same points,
+    /// spacing and materials); `points` as for [`LazyImplicit::new`].
+    pub fn new(
+        points: Vec<OrientedPoint>,
+        extent: &Extent,
+        params: &ImplicitParams,
+        labels: &ImplicitParams,
+    ) -> Self {
+        let slabbed = LazyImplicit::new(points, extent, params);
+        let plain = slabbed.sibling(labels);
+        CrossingField { slabbed, plain }
     }
 }
 
@@ -1198,7 +1238,7 @@ impl ImplicitField for CrossingField {
     }
 
     fn fallback(&self) -> Option<&dyn ImplicitField> {
-        self.plain.as_ref().map(|p| p as &dyn ImplicitField)
+        Some(&self.plain)
     }
 }
 
@@ -1211,6 +1251,7 @@ mod tests {
             spacing: [1.0; 3],
             n_materials: 2,
             slab: SLAB,
+            smoothing: SMOOTHING,
         }
     }
 
@@ -1331,7 +1372,7 @@ mod tests {
             for q in pts.iter().filter(|q| q.material == 1) {
                 let dv: [f64; 3] = std::array::from_fn(|a| x[a] - q.pos[a]);
                 let r = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
-                let w = weight(r, p.support(), 1.0).0;
+                let w = weight(r, p.support(), 1.0, p.smoothing).0;
                 num += w * (q.normal[0] * dv[0] + q.normal[1] * dv[1] + q.normal[2] * dv[2]);
                 den += w;
             }
@@ -1452,6 +1493,7 @@ mod tests {
                 spacing,
                 n_materials: 3,
                 slab: SLAB,
+                smoothing: SMOOTHING,
             };
             let pts = random_points(500, 22.0, seed);
             let e = Extent::new([2, 1, 3], [19, 21, 17]);
@@ -1470,6 +1512,13 @@ mod tests {
             some.extend(e.points().step_by(3));
             let batch = LazyImplicit::new(mine.clone(), &e, &params);
             batch.evaluate_at(&some);
+            // A sibling made from a field under other weights is that field under these.
+            let other = ImplicitParams {
+                slab: 0.0,
+                smoothing: CROSSING_SMOOTHING,
+                ..params.clone()
+            };
+            let sibling = LazyImplicit::new(mine.clone(), &e, &other).sibling(&params);
             assert_eq!(batch.evaluated(), (e.len(), 0));
             let mut defined = 0;
             for p in e.points() {
@@ -1477,6 +1526,7 @@ mod tests {
                     let want = scatter.value(j, p).map(f32::to_bits);
                     assert_eq!(gather.value(j, p).map(f32::to_bits), want, "{p:?} {j}");
                     assert_eq!(batch.value(j, p).map(f32::to_bits), want, "{p:?} {j}");
+                    assert_eq!(sibling.value(j, p).map(f32::to_bits), want, "{p:?} {j}");
                     defined += want.is_some() as u32;
                 }
             }
@@ -1515,6 +1565,7 @@ mod tests {
             spacing: [1.0, 1.2, 0.8],
             n_materials: 3,
             slab: SLAB,
+            smoothing: SMOOTHING,
         };
         let pts = random_points(300, 16.0, 11);
         let e = Extent::new([0, 0, 0], [16, 14, 18]);
@@ -1531,7 +1582,12 @@ mod tests {
                     if r < big_r {
                         let rr = r.max(MIN_R_FRACTION * d);
                         let v = q.normal[0] * dv[0] + q.normal[1] * dv[1] + q.normal[2] * dv[2];
-                        let mut w = ((big_r - rr) / (big_r * (rr + SMOOTHING * d))).powi(2);
+                        let eps = if q.slab {
+                            THIN_SMOOTHING
+                        } else {
+                            params.smoothing
+                        };
+                        let mut w = ((big_r - rr) / (big_r * (rr + eps * d))).powi(2);
                         if q.slab {
                             w /= 1.0 + (v / (SLAB * d)).powi(4);
                         }
@@ -1559,6 +1615,7 @@ mod tests {
             spacing: [1.0; 3],
             n_materials: 3,
             slab: SLAB,
+            smoothing: SMOOTHING,
         };
         // An extent whose shape is no multiple of the tile, sparsely covered.
         let e = Extent::new([-3, 2, 1], [27, 13, 30]);
@@ -1647,6 +1704,7 @@ mod tests {
         };
         let slabbed = ImplicitParams {
             slab: SLAB,
+            smoothing: SMOOTHING,
             ..params()
         };
         let with = LazyImplicit::new(plate_points(w, true), &e, &slabbed);
@@ -1679,6 +1737,7 @@ mod tests {
             spacing: [1.0, 1.1, 0.9],
             n_materials: 3,
             slab: SLAB,
+            smoothing: SMOOTHING,
         };
         let pts = random_points(400, 16.0, 21);
         let e = Extent::new([2, 2, 2], [14, 14, 14]);
