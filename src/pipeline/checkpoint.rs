@@ -32,8 +32,10 @@ const MAGIC: &[u8; 8] = b"CTMESHCK";
 /// local hysteresis components, the survey's units are slabs, the graph-cut unit its
 /// cut-block figures. 3: the survey's units carry blur profiles, not inverted. 6: the
 /// contour units' pieces mark the faces on the volume's box, and those of a job that writes
-/// the solids (stage `contour-closure`) carry the box closure.
-pub const FORMAT_VERSION: u32 = 6;
+/// the solids (stage `contour-closure`) carry the box closure. 7: the contour units'
+/// crossings come from the crossings' own implicit functions, and their counts carry
+/// `fallback_crossings`.
+pub const FORMAT_VERSION: u32 = 7;
 
 /// zstd level: fast, still 3–5× on edge-points and labels.
 const LEVEL: i32 = 1;
