@@ -1246,13 +1246,17 @@ impl ImplicitField for CrossingField {
 mod tests {
     use super::*;
 
-    fn params() -> ImplicitParams {
+    fn params_of(spacing: [f64; 3], n_materials: usize) -> ImplicitParams {
         ImplicitParams {
-            spacing: [1.0; 3],
-            n_materials: 2,
+            spacing,
+            n_materials,
             slab: SLAB,
             smoothing: SMOOTHING,
         }
+    }
+
+    fn params() -> ImplicitParams {
+        params_of([1.0; 3], 2)
     }
 
     /// Points on the plane `n·x = c` on a jittered lattice, both sides' sets.
@@ -1489,12 +1493,7 @@ mod tests {
     #[test]
     fn the_lazy_field_is_bit_identical_to_the_scatter_at_every_grid_point() {
         for (spacing, seed) in [([1.0; 3], 5), ([0.9, 1.0, 1.35], 6)] {
-            let params = ImplicitParams {
-                spacing,
-                n_materials: 3,
-                slab: SLAB,
-                smoothing: SMOOTHING,
-            };
+            let params = params_of(spacing, 3);
             let pts = random_points(500, 22.0, seed);
             let e = Extent::new([2, 1, 3], [19, 21, 17]);
             let region = e.pad_by(params.reach());
@@ -1561,12 +1560,7 @@ mod tests {
 
     #[test]
     fn scattered_values_match_the_formula_summed_directly() {
-        let params = ImplicitParams {
-            spacing: [1.0, 1.2, 0.8],
-            n_materials: 3,
-            slab: SLAB,
-            smoothing: SMOOTHING,
-        };
+        let params = params_of([1.0, 1.2, 0.8], 3);
         let pts = random_points(300, 16.0, 11);
         let e = Extent::new([0, 0, 0], [16, 14, 18]);
         let f = evaluate(pts.clone(), &e, &params);
@@ -1611,12 +1605,7 @@ mod tests {
 
     #[test]
     fn labels_of_the_extent_are_the_label_of_every_grid_point() {
-        let params = ImplicitParams {
-            spacing: [1.0; 3],
-            n_materials: 3,
-            slab: SLAB,
-            smoothing: SMOOTHING,
-        };
+        let params = params_of([1.0; 3], 3);
         // An extent whose shape is no multiple of the tile, sparsely covered.
         let e = Extent::new([-3, 2, 1], [27, 13, 30]);
         let f = evaluate(random_points(60, 30.0, 3), &e, &params);
@@ -1692,15 +1681,8 @@ mod tests {
         // a few hundredths of a voxel of their places.
         let w = 1.5;
         let e = Extent::new([-4, 0, 0], [6, 12, 12]);
-        let zero_near = |f: &LazyImplicit, x0: i64| -> f64 {
-            // The crossing on the grid edge (x0, x0 + 1) at y = z = 6.
-            let h = |x: i64| {
-                let p = [x, 6, 6];
-                f.value(1, p).unwrap() as f64 - f.value(0, p).unwrap() as f64
-            };
-            let (a, b) = (h(x0), h(x0 + 1));
-            assert!(a * b < 0.0, "no crossing on ({x0}, {})", x0 + 1);
-            x0 as f64 + a / (a - b)
+        let zero_near = |f: &LazyImplicit, x0: i64| {
+            zero_near_opt(f, x0).unwrap_or_else(|| panic!("no crossing on ({x0}, {})", x0 + 1))
         };
         let slabbed = ImplicitParams {
             slab: SLAB,
@@ -1733,12 +1715,7 @@ mod tests {
     fn slabbed_gradients_are_the_derivatives_of_the_values() {
         // Central differences of f along each axis against ∇f, at points between grid
         // points, on random slabbed and plain points.
-        let params = ImplicitParams {
-            spacing: [1.0, 1.1, 0.9],
-            n_materials: 3,
-            slab: SLAB,
-            smoothing: SMOOTHING,
-        };
+        let params = params_of([1.0, 1.1, 0.9], 3);
         let pts = random_points(400, 16.0, 21);
         let e = Extent::new([2, 2, 2], [14, 14, 14]);
         let f = evaluate(pts, &e, &params);
