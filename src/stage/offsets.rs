@@ -378,15 +378,27 @@ impl<'a> Fields<'a> {
             }
         }
         let mut acc = 0.0;
+        // Where the four x taps are not clamped they are consecutive: one slice of four
+        // (one bounds check), the same products summed in the same order.
+        let run = idx[0][3] == idx[0][0] + 3;
         for (&oz, &wz) in idx[2].iter().zip(&w[2]) {
             let mut plane = 0.0;
             for (&oy, &wy) in idx[1].iter().zip(&w[1]) {
-                let row = &self.values[oz + oy..];
-                let line: f64 = idx[0]
-                    .iter()
-                    .zip(&w[0])
-                    .map(|(&ox, &wx)| wx * row[ox] as f64)
-                    .sum();
+                let line: f64 = if run {
+                    let o = oz + oy + idx[0][0];
+                    let taps: &[f32; 4] = self.values[o..o + 4].try_into().unwrap();
+                    taps.iter()
+                        .zip(&w[0])
+                        .map(|(&v, &wx)| wx * v as f64)
+                        .sum()
+                } else {
+                    let row = &self.values[oz + oy..];
+                    idx[0]
+                        .iter()
+                        .zip(&w[0])
+                        .map(|(&ox, &wx)| wx * row[ox] as f64)
+                        .sum()
+                };
                 plane += wy * line;
             }
             acc += wz * plane;
