@@ -1749,4 +1749,67 @@ mod tests {
         }
         assert!(checked > 500, "{checked}");
     }
+
+    #[test]
+    fn the_crossings_wider_smoothing_averages_the_scatter_of_a_noisy_plane() {
+        // A plane x = 6.3 whose points scatter along its normal (0.15 voxel, a
+        // reconstructed scan's edge-points at I0 ≈ 10³–10⁴): the zero of f_1 − f_0 on the
+        // grid edges (6, 7) scatters less with the crossings' ε than with the labels' (rms
+        // 0.059 and 0.068 voxel).
+        let mut s = 99u64;
+        let mut gauss = || {
+            let mut u = || {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((s >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        };
+        let mut pts = Vec::new();
+        for z in -4..24 {
+            for y in -4..24 {
+                let pos = [6.3 + 0.15 * gauss(), y as f64 + 0.3, z as f64 - 0.2];
+                for (k, (nx, material)) in [(1.0, 1u8), (-1.0, 0u8)].into_iter().enumerate() {
+                    pts.push(OrientedPoint {
+                        id: 2 * (pts.len() as u64 / 2) + k as u64,
+                        pos,
+                        normal: [nx, 0.0, 0.0],
+                        material,
+                        slab: false,
+                    });
+                }
+            }
+        }
+        let e = Extent::new([0, 0, 0], [12, 20, 20]);
+        let rms = |smoothing: f64| {
+            let params = ImplicitParams {
+                smoothing,
+                ..params()
+            };
+            let f = LazyImplicit::new(pts.clone(), &e, &params);
+            let mut sum = 0.0;
+            let mut n = 0;
+            for z in 2..18 {
+                for y in 2..18 {
+                    let h = |x: i64| {
+                        let p = [x, y, z];
+                        f.value(1, p).unwrap() as f64 - f.value(0, p).unwrap() as f64
+                    };
+                    let (a, b) = (h(6), h(7));
+                    assert!(a < 0.0 && b > 0.0, "({y}, {z}): {a} {b}");
+                    let x = 6.0 + a / (a - b);
+                    sum += (x - 6.3) * (x - 6.3);
+                    n += 1;
+                }
+            }
+            (sum / n as f64).sqrt()
+        };
+        let (labels, crossings) = (rms(SMOOTHING), rms(CROSSING_SMOOTHING));
+        assert!(
+            crossings < 0.92 * labels,
+            "rms {crossings} with the crossings' ε, {labels} with the labels'"
+        );
+    }
 }

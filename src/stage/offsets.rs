@@ -387,10 +387,7 @@ impl<'a> Fields<'a> {
                 let line: f64 = if run {
                     let o = oz + oy + idx[0][0];
                     let taps: &[f32; 4] = self.values[o..o + 4].try_into().unwrap();
-                    taps.iter()
-                        .zip(&w[0])
-                        .map(|(&v, &wx)| wx * v as f64)
-                        .sum()
+                    taps.iter().zip(&w[0]).map(|(&v, &wx)| wx * v as f64).sum()
                 } else {
                     let row = &self.values[oz + oy..];
                     idx[0]
