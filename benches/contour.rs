@@ -98,6 +98,7 @@ fn bench(c: &mut Criterion) {
         n_materials: 3,
         slab: 0.0,
         smoothing: ctmesh::stage::implicit::SMOOTHING,
+        blur: 0.0,
     };
     let volume = Extent::from_dims(DIMS);
     let voxels = volume.len();

@@ -331,6 +331,12 @@ pub struct TuningArgs {
     /// Components of the labels to keep: those the values support, or all.
     #[arg(long, value_enum, default_value = "values")]
     pub floor: FloorArg,
+    /// Move curved surfaces by the bias a Gaussian blur gives them (σ²·H along the
+    /// normal, H the mean curvature): for data whose blur is a Gaussian of the given or
+    /// estimated width, such as simulations. Off by default: on cone-beam
+    /// reconstructions it was measured to move surfaces away from the truth.
+    #[arg(long)]
+    pub curvature_correction: bool,
 }
 
 /// A volume axis.

@@ -271,6 +271,8 @@ pub struct ExtractConfig {
     pub method: Method,
     pub psf: Option<f64>,
     pub smooth: Option<f64>,
+    /// `--curvature-correction` ([`crate::stage::implicit`], "Curvature").
+    pub curvature_correction: bool,
     pub paper_thresholds: bool,
     pub subvoxel: Subvoxel,
     pub normals: Normals,
@@ -511,6 +513,7 @@ impl ExtractConfig {
             method: Method::Edge,
             psf,
             smooth,
+            curvature_correction: t.curvature_correction,
             paper_thresholds: t.thresholds == ThresholdArg::Paper,
             subvoxel: match t.subvoxel {
                 SubvoxelArg::Gaussian => Subvoxel::Gaussian,
@@ -564,6 +567,9 @@ impl ExtractConfig {
         let opt = |v: Option<f64>| v.map_or("(not given)".to_string(), |x| x.to_string());
         put("--psf", opt(self.psf));
         put("--smooth", opt(self.smooth));
+        if self.curvature_correction {
+            put("--curvature-correction", "on".into());
+        }
         put(
             "--thresholds",
             if self.paper_thresholds {

@@ -267,3 +267,37 @@ fn a_part_the_first_survey_misses_is_found_by_the_second() {
     let points = ctmesh::mesh::points::read_points(&pts).unwrap();
     assert!(points.len() > 2500, "{} edge-points", points.len());
 }
+
+#[test]
+fn curvature_correction_moves_blurred_spheres_onto_their_radius() {
+    // Under a Gaussian blur a curved surface's gradient maxima lie σ²·H toward its centre
+    // of curvature (σ²/R on a sphere): 0.046 voxel on the sphere phantom (R = 20, PSF 1),
+    // 0.082 on two touching spheres. --curvature-correction moves them back (measured
+    // 0.007 and 0.013); without it the figures stay as they were.
+    for (name, corrected_below, plain_above) in [("sphere", 0.015, 0.035), ("touching", 0.03, 0.06)]
+    {
+        let case = phantom(name, None, None, None);
+        let comps = common::figures::truth_components(&case.scene, 2);
+        let plain = case.mesh("plain.ply", &[]);
+        let corrected = case.mesh("corrected.ply", &["--curvature-correction"]);
+        let p = common::figures::figures(&case.scene, &plain, &comps);
+        let c = common::figures::figures(&case.scene, &corrected, &comps);
+        eprintln!("{name}: plain {}\n{name}: corrected {}", p.row(), c.row());
+        assert!(p.median > plain_above, "{name}: plain median {}", p.median);
+        assert!(
+            c.median < corrected_below,
+            "{name}: corrected median {}",
+            c.median
+        );
+        assert_eq!(
+            c.components, p.components,
+            "{name}: the labels are the same"
+        );
+        assert_valid_mesh(&corrected, name);
+    }
+}
+
+fn assert_valid_mesh(mesh: &ctmesh::mesh::Mesh, what: &str) {
+    let problems = check(mesh).problems();
+    assert!(problems.is_empty(), "{what}: {problems:?}");
+}

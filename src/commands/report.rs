@@ -467,6 +467,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
                 lambda: 1.0,
                 max_steps: crate::stage::offsets::DEFAULT_MAX_STEPS,
                 floor: crate::cli::FloorArg::Values,
+                curvature_correction: false,
             };
             let cfg = ExtractConfig::for_phases(&input, &args.materials, &tuning, run.clone())?;
             (Some(iso_config(&cfg, &args.output)), None)

@@ -1055,10 +1055,21 @@ pub fn mesh_edges_in(
         n_materials: n,
         slab: 0.0,
         smoothing: implicit::SMOOTHING,
+        blur: 0.0,
     };
+    // With --curvature-correction, the data's own blur (the field's less the pre-smoothing).
+    let d = iparams.d();
+    let blur = res
+        .report
+        .sigma_voxels
+        .filter(|_| cfg.curvature_correction)
+        .map_or(0.0, |s| {
+            (s * s - cfg.smooth.unwrap_or(0.0).powi(2)).max(0.0).sqrt() * d
+        });
     let cross_params = ImplicitParams {
         slab: implicit::SLAB,
         smoothing: implicit::CROSSING_SMOOTHING,
+        blur,
         ..iparams.clone()
     };
     let reach = iparams.reach();

@@ -32,6 +32,25 @@
 //! within half a voxel of the surface 0.20 → 0.04 voxel. A blur-rounded sharp rim is
 //! curved in the data and is followed as such.
 //!
+//! **The blur's curvature bias (`--curvature-correction`, off by default).** Blurring an
+//! indicator by a Gaussian of width σ is the heat flow for a time `σ²/2`, under which a
+//! level set moves toward its centre of curvature by `σ²·H` to first order in `σ/R`
+//! (`H = (κ₁ + κ₂)/2` the mean curvature: `σ²/R` on a sphere, `σ²/2R` on a cylinder,
+//! outward for a hole); the maximum of `|g|` moves with it, and so does the fitted step.
+//! So with a blur `σ` given ([`ImplicitParams::blur`]: the data's, the field's less the
+//! pre-smoothing) each step point's term gets `+σ²·H` on its side's value (the other side
+//! `−σ²·H`), `H` that side's mean curvature: the one coefficient of `Δn ≈ −H·Δp` over the
+//! same neighbours as `K`, shrunk by its significance as `K`'s coefficients are, none where
+//! `K` is none; `|H|` at most `1/(4σ)` (the first order holds while `R ≫ σ`) and `1/d`.
+//! A thin part's face points are placed from its ridge and get none. On the phantoms,
+//! whose blur is Gaussian, median vertex error: sphere of radius 20 at PSF 1, 0.046 →
+//! 0.007 voxel; two touching spheres 0.082 → 0.013; `three` 0.052 → 0.041; the `cupping`
+//! cylinder 0.034 → 0.020. On the reconstructed fixtures the medians got worse on 14 of 18
+//! (e.g. `cone_steel_al_poly` 0.138 → 0.153, `ctl_air_plastic_i0_1e5` 0.039 → 0.046) while
+//! most 95th percentiles improved: a reconstruction's blur is not that Gaussian (the
+//! cone-beam ball of `thin_shell` already sits outside its radius), and `H` read from
+//! noisy normals scatters flat faces. Hence opt-in.
+//!
 //! **Crossings (beyond the paper).** The labels and the crossings ask different things of
 //! `f_j`: the labels its sign at grid points, the crossings the place of its zero. So the
 //! contouring's functions ([`CrossingField`]) differ from the labels' in two ways.
@@ -121,6 +140,9 @@ pub struct ImplicitParams {
     /// `ε` of the weight, in `d` (module docs), but for a thin part's face points
     /// ([`THIN_SMOOTHING`]).
     pub smoothing: f64,
+    /// The data's blur σ (physical) whose curvature bias the points' terms correct
+    /// (module docs, "Curvature"); 0 for none.
+    pub blur: f64,
 }
 
 impl ImplicitParams {
@@ -215,6 +237,11 @@ struct Site {
     /// The shape operator `K` of member 0's side (`xx, yy, zz, xy, xz, yz`, per physical
     /// unit; [`shape_operators`]); member 1's is `−K`.
     shape: [f64; 6],
+    /// Member 0's blur correction (module docs, "Curvature"): `σ²·H`, physical.
+    shift: f64,
+    /// Member 0's mean curvature `H = (κ₁ + κ₂)/2` (per physical unit), shrunk by its
+    /// significance; 0 where the shape operator is.
+    mean_curvature: f64,
 }
 
 /// `dᵀKd` for a symmetric `K` stored as `xx, yy, zz, xy, xz, yz`, and `K·d`.
@@ -267,7 +294,8 @@ impl Site {
                 continue;
             }
             let nk = self.normal[k];
-            let val = nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2] - 0.5 * self.side(k) * q;
+            let val =
+                nk[0] * d[0] + nk[1] * d[1] + nk[2] * d[2] + self.side(k) * (self.shift - 0.5 * q);
             let wk = w * slab_weight(val, slab).0;
             add(k, m, (wk * val) as f32, wk as f32);
         }
@@ -312,9 +340,24 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) 
             hi: std::array::from_fn(|a| (p.pos[a] + big_r / sp[a]).floor() as i64 + 1),
             cell: std::array::from_fn(|a| p.pos[a].floor() as i64),
             shape: [0.0; 6],
+            shift: 0.0,
+            mean_curvature: 0.0,
         });
     }
     shape_operators(&mut out, params, &extent.pad_by([1; 3]));
+    if params.blur > 0.0 {
+        let b2 = params.blur * params.blur;
+        // The first-order bias holds while the radius of curvature is well above σ: at a
+        // blur-rounded edge (radius ≈ σ) the shift stays under a quarter of σ.
+        let kmax =
+            (1.0 / (CURVATURE_MIN_RADIUS * params.d())).min(CURVATURE_BLUR_LIMIT / params.blur);
+        for t in &mut out {
+            // A thin part's faces are placed from its ridge, not from a step's maximum.
+            if !t.slab {
+                t.shift = b2 * t.mean_curvature.clamp(-kmax, kmax);
+            }
+        }
+    }
     out
 }
 
@@ -327,6 +370,8 @@ pub const CURVATURE_COS: f64 = 0.3;
 const CURVATURE_MIN_RADIUS: f64 = 1.0;
 /// A shape operator explains at least `1 −` this share of the normals' turning.
 pub const CURVATURE_MISFIT: f64 = 0.35;
+/// `|H|·σ` at most in the blur correction (module docs, "Curvature").
+const CURVATURE_BLUR_LIMIT: f64 = 0.25;
 /// A shape operator needs at least this many neighbours.
 const CURVATURE_MIN_NEIGHBOURS: usize = 5;
 
@@ -366,6 +411,8 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
         let e2 = cross(n, e1);
         let (mut ata, mut atb, mut count) = ([[0.0f64; 3]; 3], [0.0f64; 3], 0usize);
         let (mut btb, mut wsum) = (0.0f64, 0.0f64);
+        // The mean curvature alone, `Δn ≈ −H·Δp` in the tangent plane: one coefficient.
+        let (mut hn, mut hd, mut nn) = (0.0f64, 0.0f64, 0.0f64);
         let box_ = Extent::new(
             std::array::from_fn(|a| (t.pos[a] - pad[a]).floor() as i64),
             std::array::from_fn(|a| (t.pos[a] + pad[a]).floor() as i64 + 1),
@@ -387,6 +434,9 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
             let dn: [f64; 3] = std::array::from_fn(|a| m[a] - n[a]);
             let (p1, p2) = (dot(dp, e1), dot(dp, e2));
             let (n1, n2) = (dot(dn, e1), dot(dn, e2));
+            hn += w * (n1 * p1 + n2 * p2);
+            hd += w * (p1 * p1 + p2 * p2);
+            nn += w * (n1 * n1 + n2 * n2);
             // Rows (p1, p2, 0)·(a, b, c) = −n1 and (0, p1, p2)·(a, b, c) = −n2.
             for (row, rhs) in [([p1, p2, 0.0], -n1), ([0.0, p1, p2], -n2)] {
                 for i in 0..3 {
@@ -420,6 +470,14 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
             continue;
         }
         let var = rss / wsum * rows as f64 / (rows - 3) as f64;
+        if hd > 0.0 {
+            // H shrunk by its significance as the coefficients below are (one coefficient
+            // over the same rows).
+            let h = -hn / hd;
+            let res = (nn - h * h * hd).max(0.0);
+            let se2 = res / wsum * rows as f64 / (rows - 1) as f64 / hd;
+            t.mean_curvature = h * (1.0 - se2 / (h * h)).max(0.0);
+        }
         for i in 0..3 {
             let se2 = var * inv[(i, i)];
             x[i] *= (1.0 - se2 / (x[i] * x[i])).max(0.0);
@@ -576,7 +634,8 @@ impl Bins {
                 }
                 let nk = p.normal[k];
                 let side = p.side(k);
-                let val = nk[0] * dv[0] + nk[1] * dv[1] + nk[2] * dv[2] - 0.5 * side * q;
+                let val =
+                    nk[0] * dv[0] + nk[1] * dv[1] + nk[2] * dv[2] + side * (p.shift - 0.5 * q);
                 let (sv, dsv) = slab_weight(val, slab);
                 let wk = w * sv;
                 let s = &mut acc[m];
@@ -1252,6 +1311,7 @@ mod tests {
             n_materials,
             slab: SLAB,
             smoothing: SMOOTHING,
+            blur: 0.0,
         }
     }
 
@@ -1515,6 +1575,7 @@ mod tests {
             let other = ImplicitParams {
                 slab: 0.0,
                 smoothing: CROSSING_SMOOTHING,
+                blur: 0.0,
                 ..params.clone()
             };
             let sibling = LazyImplicit::new(mine.clone(), &e, &other).sibling(&params);
@@ -1687,6 +1748,7 @@ mod tests {
         let slabbed = ImplicitParams {
             slab: SLAB,
             smoothing: SMOOTHING,
+            blur: 0.0,
             ..params()
         };
         let with = LazyImplicit::new(plate_points(w, true), &e, &slabbed);
