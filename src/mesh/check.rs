@@ -17,6 +17,11 @@
 //! orientable component of genus `g`). Over the whole mesh it counts out-of-range indices,
 //! faces with the same material on both sides, zero-area faces, non-finite coordinates,
 //! vertices no face uses, and vertices at the exact position of another vertex.
+//!
+//! It also counts, per material, *folded edges*: edges of two of the material's faces
+//! whose normals lie more than 120° apart ([`FOLD_COS`]), where the surface turns back
+//! on itself (a crease in a flat face, a face seen from behind). A defect of the geometry,
+//! not of the topology, so not among [`MeshCheck::problems`].
 
 use super::Mesh;
 
@@ -48,11 +53,17 @@ impl SurfaceCheck {
     }
 }
 
+/// Two faces sharing an edge are folded where their normals' cosine is below this.
+pub const FOLD_COS: f64 = -0.5;
+
 /// One material's surface.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct MaterialCheck {
     pub material: u8,
     pub surface: SurfaceCheck,
+    /// Edges used by exactly two of the material's faces whose normals are more than 120°
+    /// apart (module docs).
+    pub folded_edges: usize,
 }
 
 /// Everything [`check`] found.
@@ -185,11 +196,67 @@ pub fn check(mesh: &Mesh) -> MeshCheck {
                 r.materials.push(MaterialCheck {
                     material: j,
                     surface: check_surface(&faces),
+                    folded_edges: folded_edges(&faces, &mesh.vertices),
                 });
             }
         }
     }
     r
+}
+
+impl MeshCheck {
+    /// Folded edges summed over the materials (an interface's edge counts for both of its
+    /// materials).
+    pub fn folded_edges(&self) -> usize {
+        self.materials.iter().map(|m| m.folded_edges).sum()
+    }
+}
+
+/// The edges used by exactly two of `faces` whose normals' cosine is below [`FOLD_COS`]
+/// (faces of zero area have no normal and fold nothing).
+pub fn folded_edges(faces: &[[u32; 3]], vertices: &[[f32; 3]]) -> usize {
+    let normal = |f: &[u32; 3]| {
+        let p = f.map(|v| vertices[v as usize].map(f64::from));
+        let d1: [f64; 3] = std::array::from_fn(|a| p[1][a] - p[0][a]);
+        let d2: [f64; 3] = std::array::from_fn(|a| p[2][a] - p[0][a]);
+        [
+            d1[1] * d2[2] - d1[2] * d2[1],
+            d1[2] * d2[0] - d1[0] * d2[2],
+            d1[0] * d2[1] - d1[1] * d2[0],
+        ]
+    };
+    let mut uses: Vec<(u32, u32, u32)> = Vec::with_capacity(3 * faces.len());
+    for (i, f) in faces.iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (f[k], f[(k + 1) % 3]);
+            if a != b {
+                uses.push((a.min(b), a.max(b), i as u32));
+            }
+        }
+    }
+    uses.sort_unstable();
+    let mut folds = 0;
+    let mut i = 0;
+    while i < uses.len() {
+        let mut j = i + 1;
+        while j < uses.len() && (uses[j].0, uses[j].1) == (uses[i].0, uses[i].1) {
+            j += 1;
+        }
+        if j - i == 2 {
+            let (n1, n2) = (
+                normal(&faces[uses[i].2 as usize]),
+                normal(&faces[uses[i + 1].2 as usize]),
+            );
+            let dot: f64 = (0..3).map(|a| n1[a] * n2[a]).sum();
+            let len = |n: [f64; 3]| (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            let (l1, l2) = (len(n1), len(n2));
+            if l1 > 0.0 && l2 > 0.0 && dot < FOLD_COS * l1 * l2 {
+                folds += 1;
+            }
+        }
+        i = j;
+    }
+    folds
 }
 
 /// Checks one oriented triangle surface (indices need not be dense).
@@ -407,4 +474,31 @@ mod tests {
         assert!(m0.is_closed_manifold(), "{m0:?}");
         assert_eq!(c.problems().len(), 2, "{:?}", c.problems());
     }
+
+    #[test]
+    fn an_edge_is_folded_only_where_its_two_faces_turn_back() {
+        // Two triangles on the edge (0,0,0)–(1,0,0), the second one's far vertex at angle
+        // θ around the edge from the first's (θ = 180°: flat, 0°: folded flat onto it): their
+        // normals lie 180° − θ apart.
+        let fold_at = |deg: f64| {
+            let t = deg.to_radians();
+            let v = vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.5, 1.0, 0.0],
+                [0.5, t.cos() as f32, t.sin() as f32],
+            ];
+            // Consistently oriented: (0,1,2) and (1,0,3).
+            folded_edges(&[[0, 1, 2], [1, 0, 3]], &v)
+        };
+        assert_eq!(fold_at(180.0), 0, "flat");
+        assert_eq!(fold_at(90.0), 0, "a right-angled crease");
+        assert_eq!(fold_at(70.0), 0, "normals 110° apart: sharp, not folded");
+        assert_eq!(fold_at(50.0), 1, "normals 130° apart: folded");
+        assert_eq!(fold_at(5.0), 1, "folded back flat");
+        // Edges used once or three times are the topology's business, not folds.
+        let v = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 1.0, 0.0]];
+        assert_eq!(folded_edges(&[[0, 1, 2]], &v), 0);
+    }
+
 }

@@ -30,6 +30,8 @@ pub struct Figures {
     pub median: f64,
     pub p95: f64,
     pub faces: usize,
+    /// Folded edges ([`crate::mesh::check`]), summed over the materials.
+    pub folds: usize,
 }
 
 impl Figures {
@@ -45,12 +47,13 @@ impl Figures {
             .map(|(m, t)| format!("{m}/{t}"))
             .collect();
         format!(
-            "comps {:<14} spurious {:6.2} %  labels {:6.2} %  median {:.3}  p95 {:.3}",
+            "comps {:<14} spurious {:6.2} %  labels {:6.2} %  median {:.3}  p95 {:.3}  folds {}",
             comps.join(" "),
             100.0 * self.spurious,
             100.0 * self.label_accuracy,
             self.median,
-            self.p95
+            self.p95,
+            self.folds
         )
     }
 }
@@ -149,6 +152,7 @@ pub fn figures(scene: &Scene, mesh: &Mesh, truth_components: &[usize]) -> Figure
         median: quantile(&mut d, 0.5),
         p95: quantile(&mut d, 0.95),
         faces: mesh.faces.len(),
+        folds: c.folded_edges(),
     }
 }
 
