@@ -36,3 +36,9 @@ pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
         a[0] * b[1] - a[1] * b[0],
     ]
 }
+
+/// The normal of the triangle `p` by the right-hand rule, `(p₁ − p₀) × (p₂ − p₀)`: twice
+/// its area long (zero for a degenerate triangle).
+pub fn triangle_normal(p: [Vec3; 3]) -> Vec3 {
+    cross(sub(p[1], p[0]), sub(p[2], p[0]))
+}

@@ -273,7 +273,7 @@ fn curvature_correction_moves_blurred_spheres_onto_their_radius() {
     // Under a Gaussian blur a curved surface's gradient maxima lie σ²·H toward its centre
     // of curvature (σ²/R on a sphere): 0.046 voxel on the sphere phantom (R = 20, PSF 1),
     // 0.082 on two touching spheres. --curvature-correction moves them back (measured
-    // 0.007 and 0.013); without it the figures stay as they were.
+    // 0.008 and 0.016); without it the figures stay as they were.
     for (name, corrected_below, plain_above) in [("sphere", 0.015, 0.035), ("touching", 0.03, 0.06)]
     {
         let case = phantom(name, None, None, None);
@@ -293,11 +293,6 @@ fn curvature_correction_moves_blurred_spheres_onto_their_radius() {
             c.components, p.components,
             "{name}: the labels are the same"
         );
-        assert_valid_mesh(&corrected, name);
+        assert_closed_manifold(name, &corrected);
     }
-}
-
-fn assert_valid_mesh(mesh: &ctmesh::mesh::Mesh, what: &str) {
-    let problems = check(mesh).problems();
-    assert!(problems.is_empty(), "{what}: {problems:?}");
 }

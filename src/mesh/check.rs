@@ -24,6 +24,7 @@
 //! not of the topology, so not among [`MeshCheck::problems`].
 
 use super::Mesh;
+use crate::geom::{dot, norm, triangle_normal};
 
 /// The checks of one oriented triangle surface.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -163,14 +164,7 @@ pub fn check(mesh: &Mesh) -> MeshCheck {
         }
         materials[mesh.front[i] as usize] = true;
         materials[mesh.back[i] as usize] = true;
-        let p = f.map(|v| mesh.vertices[v as usize].map(f64::from));
-        let d1: [f64; 3] = std::array::from_fn(|a| p[1][a] - p[0][a]);
-        let d2: [f64; 3] = std::array::from_fn(|a| p[2][a] - p[0][a]);
-        let n = [
-            d1[1] * d2[2] - d1[2] * d2[1],
-            d1[2] * d2[0] - d1[0] * d2[2],
-            d1[0] * d2[1] - d1[1] * d2[0],
-        ];
+        let n = triangle_normal(f.map(|v| mesh.vertices[v as usize].map(f64::from)));
         if n.iter().all(|&x| x == 0.0) {
             r.zero_area_faces += 1;
         }
@@ -215,16 +209,7 @@ impl MeshCheck {
 /// The edges used by exactly two of `faces` whose normals' cosine is below [`FOLD_COS`]
 /// (faces of zero area have no normal and fold nothing).
 pub fn folded_edges(faces: &[[u32; 3]], vertices: &[[f32; 3]]) -> usize {
-    let normal = |f: &[u32; 3]| {
-        let p = f.map(|v| vertices[v as usize].map(f64::from));
-        let d1: [f64; 3] = std::array::from_fn(|a| p[1][a] - p[0][a]);
-        let d2: [f64; 3] = std::array::from_fn(|a| p[2][a] - p[0][a]);
-        [
-            d1[1] * d2[2] - d1[2] * d2[1],
-            d1[2] * d2[0] - d1[0] * d2[2],
-            d1[0] * d2[1] - d1[1] * d2[0],
-        ]
-    };
+    let normal = |f: &[u32; 3]| triangle_normal(f.map(|v| vertices[v as usize].map(f64::from)));
     let mut uses: Vec<(u32, u32, u32)> = Vec::with_capacity(3 * faces.len());
     for (i, f) in faces.iter().enumerate() {
         for k in 0..3 {
@@ -247,10 +232,8 @@ pub fn folded_edges(faces: &[[u32; 3]], vertices: &[[f32; 3]]) -> usize {
                 normal(&faces[uses[i].2 as usize]),
                 normal(&faces[uses[i + 1].2 as usize]),
             );
-            let dot: f64 = (0..3).map(|a| n1[a] * n2[a]).sum();
-            let len = |n: [f64; 3]| (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            let (l1, l2) = (len(n1), len(n2));
-            if l1 > 0.0 && l2 > 0.0 && dot < FOLD_COS * l1 * l2 {
+            let (l1, l2) = (norm(n1), norm(n2));
+            if l1 > 0.0 && l2 > 0.0 && dot(n1, n2) < FOLD_COS * l1 * l2 {
                 folds += 1;
             }
         }

@@ -26,9 +26,9 @@
 //! 394 to 104 on `ctl_plastic_al_i0_1e3`, 611 to 455 on a 256×256×60 `part`, the vertices
 //! unmoved); where both splits are equally planar (to [`PLANAR`]), along its shorter
 //! diagonal (physical length; a tie goes to the diagonal that holds the smallest key). A
-//! polygon with face vertices is fanned from its first face vertex. Where that would make a triangle of exactly zero area (at the f32 positions
-//! written) and the other diagonal, or a fan from another face vertex, would not, that one
-//! is taken. Either way every new edge is one no other polygon can have (a diagonal joins two
+//! polygon with face vertices is fanned from its first face vertex. Where that would make
+//! a triangle of exactly zero area (at the f32 positions written) and the other diagonal,
+//! or a fan from another face vertex, would not, that one is taken. Either way every new edge is one no other polygon can have (a diagonal joins two
 //! cells that share only this grid edge; a face vertex belongs to exactly two polygons, and
 //! their other vertices differ), so triangulating never makes an edge non-manifold. The
 //! winding is kept, so every triangle's normal points from `back` into `front`.
@@ -44,6 +44,7 @@
 //! merge into the same interface mesh, and the solids need pieces contoured with them.
 
 use super::{Frame, Mesh, MeshError};
+use crate::geom::{dot, norm, triangle_normal};
 
 /// Marks an absent face vertex in [`Quad::splits`].
 pub const NO_VERTEX: u64 = u64::MAX;
@@ -542,6 +543,10 @@ pub fn merge_slabs<E: From<MeshError>>(
     Ok(())
 }
 
+/// The two splits of a quad whose normals' cosines differ by less than this are equally
+/// planar, and the shorter diagonal decides.
+const PLANAR: f64 = 1e-9;
+
 /// A vertex as the triangulation sees it: global index, physical position, position as
 /// written.
 type VertexAt = (u32, [f64; 3], [f32; 3]);
@@ -553,21 +558,6 @@ type VertexAt = (u32, [f64; 3], [f32; 3]);
 /// hold (every polygon meeting two of its cells crosses their shared face along the
 /// closure polygon's own edge there), so where every fan from a face vertex makes a
 /// zero-area triangle, a fan from any of its vertices that does not is taken.
-/// The two splits of a quad whose normals' cosines differ by less than this are equally
-/// planar, and the shorter diagonal decides.
-const PLANAR: f64 = 1e-9;
-
-/// A triangle's normal (not normalised), by the right-hand rule.
-fn tri_normal(p: [[f64; 3]; 3]) -> [f64; 3] {
-    let d1: [f64; 3] = std::array::from_fn(|a| p[1][a] - p[0][a]);
-    let d2: [f64; 3] = std::array::from_fn(|a| p[2][a] - p[0][a]);
-    [
-        d1[1] * d2[2] - d1[2] * d2[1],
-        d1[2] * d2[0] - d1[0] * d2[2],
-        d1[0] * d2[1] - d1[1] * d2[0],
-    ]
-}
-
 fn triangulate(
     q: &Quad,
     lookup: &dyn Fn(u64) -> Option<VertexAt>,
@@ -597,10 +587,10 @@ fn triangulate(
     if splits == 0 {
         let d02 = dist2(poly[0].2, poly[2].2);
         let d13 = dist2(poly[1].2, poly[3].2);
+        // The cosine between the normals of a split's two triangles.
         let agree = |t: [[usize; 3]; 2]| {
-            let n = t.map(|t| tri_normal(t.map(|k| poly[k].2)));
-            let l = n.map(|n| (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt());
-            (n[0][0] * n[1][0] + n[0][1] * n[1][1] + n[0][2] * n[1][2]) / (l[0] * l[1])
+            let n = t.map(|t| triangle_normal(t.map(|k| poly[k].2)));
+            dot(n[0], n[1]) / (norm(n[0]) * norm(n[1]))
         };
         let (a02, a13) = (agree([[0, 1, 2], [0, 2, 3]]), agree([[1, 2, 3], [1, 3, 0]]));
         let mut cut02 = if a02.is_finite() && a13.is_finite() && (a02 - a13).abs() > PLANAR {

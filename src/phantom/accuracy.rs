@@ -67,18 +67,9 @@ pub struct Face {
 
 /// Face `k` of `mesh`; `None` for a face of zero area.
 pub fn face(mesh: &Mesh, k: usize) -> Option<Face> {
-    let v: Vec<[f64; 3]> = mesh.faces[k]
-        .iter()
-        .map(|&i| mesh.vertices[i as usize].map(f64::from))
-        .collect();
-    let e1: [f64; 3] = std::array::from_fn(|a| v[1][a] - v[0][a]);
-    let e2: [f64; 3] = std::array::from_fn(|a| v[2][a] - v[0][a]);
-    let n = [
-        e1[1] * e2[2] - e1[2] * e2[1],
-        e1[2] * e2[0] - e1[0] * e2[2],
-        e1[0] * e2[1] - e1[1] * e2[0],
-    ];
-    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    let v = mesh.faces[k].map(|i| mesh.vertices[i as usize].map(f64::from));
+    let n = crate::geom::triangle_normal(v);
+    let len = crate::geom::norm(n);
     (len > 0.0).then(|| Face {
         centroid: std::array::from_fn(|a| (v[0][a] + v[1][a] + v[2][a]) / 3.0),
         normal: n.map(|c| c / len),

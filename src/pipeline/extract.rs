@@ -652,9 +652,7 @@ pub fn edges_and_labels_in(
 
     // Phase 2: offset-points, read from the unsmoothed data, whose blur is the field's
     // less the pre-smoothing.
-    let raw_sigma = report
-        .sigma_voxels
-        .map(|s| (s * s - cfg.smooth.unwrap_or(0.0).powi(2)).max(0.01).sqrt() * d);
+    let raw_sigma = raw_blur(cfg, report.sigma_voxels, d);
     let oparams = OffsetParams {
         spacing: info.spacing,
         max_steps: cfg.max_steps,
@@ -976,6 +974,11 @@ pub struct MeshResult {
 
 /// The oriented point sets `P_j` near `region` (METHOD.md Step 3): `(p, +n)` joins
 /// `P_{l+}` and `(p, −n)` joins `P_{l−}` where the two sides' labels differ.
+/// The data's own blur (physical): the field's `sigma_voxels` less the pre-smoothing.
+fn raw_blur(cfg: &ExtractConfig, sigma_voxels: Option<f64>, d: f64) -> Option<f64> {
+    sigma_voxels.map(|s| (s * s - cfg.smooth.unwrap_or(0.0).powi(2)).max(0.01).sqrt() * d)
+}
+
 fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
     let g = &res.grid;
     let vol = g.volume;
@@ -1059,13 +1062,9 @@ pub fn mesh_edges_in(
     };
     // With --curvature-correction, the data's own blur (the field's less the pre-smoothing).
     let d = iparams.d();
-    let blur = res
-        .report
-        .sigma_voxels
+    let blur = raw_blur(cfg, res.report.sigma_voxels, d)
         .filter(|_| cfg.curvature_correction)
-        .map_or(0.0, |s| {
-            (s * s - cfg.smooth.unwrap_or(0.0).powi(2)).max(0.0).sqrt() * d
-        });
+        .unwrap_or(0.0);
     let cross_params = ImplicitParams {
         slab: implicit::SLAB,
         smoothing: implicit::CROSSING_SMOOTHING,
