@@ -44,8 +44,9 @@
 //! `K` is none; `|H|` at most `1/(4σ)` (the first order holds while `R ≫ σ`) and `1/d`.
 //! A thin part's face points are placed from its ridge and get none. On the phantoms,
 //! whose blur is Gaussian, median vertex error: sphere of radius 20 at PSF 1, 0.046 →
-//! 0.007 voxel; two touching spheres 0.082 → 0.013; `three` 0.052 → 0.041; the `cupping`
-//! cylinder 0.034 → 0.020. On the reconstructed fixtures the medians got worse on 14 of 18
+//! 0.008 voxel; two touching spheres 0.082 → 0.016; `three` 0.052 → 0.042; the `cupping`
+//! cylinder 0.034 → 0.020. The labels' functions, which place the crossings the corrected
+//! ones disagree with, carry no correction ([`LazyImplicit::sibling`] derives it anew). On the reconstructed fixtures the medians got worse on 14 of 18
 //! (e.g. `cone_steel_al_poly` 0.138 → 0.153, `ctl_air_plastic_i0_1e5` 0.039 → 0.046) while
 //! most 95th percentiles improved: a reconstruction's blur is not that Gaussian (the
 //! cone-beam ball of `thin_shell` already sits outside its radius), and `H` read from
@@ -345,20 +346,25 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) 
         });
     }
     shape_operators(&mut out, params, &extent.pad_by([1; 3]));
-    if params.blur > 0.0 {
-        let b2 = params.blur * params.blur;
-        // The first-order bias holds while the radius of curvature is well above σ: at a
-        // blur-rounded edge (radius ≈ σ) the shift stays under a quarter of σ.
-        let kmax =
-            (1.0 / (CURVATURE_MIN_RADIUS * params.d())).min(CURVATURE_BLUR_LIMIT / params.blur);
-        for t in &mut out {
-            // A thin part's faces are placed from its ridge, not from a step's maximum.
-            if !t.slab {
-                t.shift = b2 * t.mean_curvature.clamp(-kmax, kmax);
-            }
-        }
-    }
+    set_shifts(&mut out, params);
     out
+}
+
+/// Every site's blur correction [`Site::shift`] under `params.blur` (module docs,
+/// "Curvature"): `σ²·H`, none without a blur.
+fn set_shifts(sites: &mut [Site], params: &ImplicitParams) {
+    let b2 = params.blur * params.blur;
+    // The first-order bias holds while the radius of curvature is well above σ: at a
+    // blur-rounded edge (radius ≈ σ) the shift stays under a quarter of σ.
+    let kmax = (1.0 / (CURVATURE_MIN_RADIUS * params.d())).min(CURVATURE_BLUR_LIMIT / params.blur);
+    for t in sites {
+        // A thin part's faces are placed from its ridge, not from a step's maximum.
+        t.shift = if params.blur > 0.0 && !t.slab {
+            b2 * t.mean_curvature.clamp(-kmax, kmax)
+        } else {
+            0.0
+        };
+    }
 }
 
 /// Neighbours within this many `d` of a point give its shape operator.
@@ -1054,14 +1060,16 @@ impl LazyImplicit {
         Self::of_bins(bins, by_id, extent, params)
     }
 
-    /// The same points under other weights (`params` differing in `slab` and `smoothing`
-    /// only), without fitting their curvatures again.
+    /// The same points under other weights (`params` differing in `slab`, `smoothing` and
+    /// `blur` only), without fitting their curvatures again.
     pub fn sibling(&self, params: &ImplicitParams) -> Self {
         debug_assert_eq!(
             (self.params.spacing, self.params.n_materials),
             (params.spacing, params.n_materials)
         );
-        Self::of_bins(self.bins.clone(), self.by_id.clone(), &self.extent, params)
+        let mut bins = self.bins.clone();
+        set_shifts(&mut bins.sites, params);
+        Self::of_bins(bins, self.by_id.clone(), &self.extent, params)
     }
 
     fn of_bins(bins: Bins, by_id: Vec<u32>, extent: &Extent, params: &ImplicitParams) -> Self {
@@ -1264,8 +1272,8 @@ impl ImplicitField for LazyImplicit {
 /// The contouring's field (module docs, "Crossings"): the crossings' `f_j` for the
 /// crossings and their normals, and where they disagree with the labels, the labels' `f_j`.
 pub struct CrossingField {
-    slabbed: LazyImplicit,
-    plain: LazyImplicit,
+    crossings: LazyImplicit,
+    labels: LazyImplicit,
 }
 
 impl CrossingField {
@@ -1277,27 +1285,27 @@ impl CrossingField {
         params: &ImplicitParams,
         labels: &ImplicitParams,
     ) -> Self {
-        let slabbed = LazyImplicit::new(points, extent, params);
-        let plain = slabbed.sibling(labels);
-        CrossingField { slabbed, plain }
+        let crossings = LazyImplicit::new(points, extent, params);
+        let labels = crossings.sibling(labels);
+        CrossingField { crossings, labels }
     }
 }
 
 impl ImplicitField for CrossingField {
     fn value(&self, j: u8, p: [i64; 3]) -> Option<f32> {
-        self.slabbed.value(j, p)
+        self.crossings.value(j, p)
     }
 
     fn prepare(&self, points: &[[i64; 3]]) {
-        self.slabbed.evaluate_at(points);
+        self.crossings.evaluate_at(points);
     }
 
     fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]> {
-        ImplicitField::gradient(&self.slabbed, j, x)
+        ImplicitField::gradient(&self.crossings, j, x)
     }
 
     fn fallback(&self) -> Option<&dyn ImplicitField> {
-        Some(&self.plain)
+        Some(&self.labels)
     }
 }
 
@@ -1745,14 +1753,8 @@ mod tests {
         let zero_near = |f: &LazyImplicit, x0: i64| {
             zero_near_opt(f, x0).unwrap_or_else(|| panic!("no crossing on ({x0}, {})", x0 + 1))
         };
-        let slabbed = ImplicitParams {
-            slab: SLAB,
-            smoothing: SMOOTHING,
-            blur: 0.0,
-            ..params()
-        };
-        let with = LazyImplicit::new(plate_points(w, true), &e, &slabbed);
-        let without = LazyImplicit::new(plate_points(w, false), &e, &slabbed);
+        let with = LazyImplicit::new(plate_points(w, true), &e, &params());
+        let without = LazyImplicit::new(plate_points(w, false), &e, &params());
         let (lo, hi) = (zero_near(&with, -1), zero_near(&with, 1));
         assert!(lo.abs() < 0.05 && (hi - w).abs() < 0.05, "slab: {lo} {hi}");
         // Unslabbed points see no slab whatever the params say.
@@ -1872,6 +1874,39 @@ mod tests {
         assert!(
             crossings < 0.92 * labels,
             "rms {crossings} with the crossings' ε, {labels} with the labels'"
+        );
+    }
+
+    #[test]
+    fn a_sibling_under_other_weights_is_the_field_made_under_them() {
+        // A sphere's points carry curvature, so a blur shifts their terms: a sibling taken
+        // from the blurred, wider field must drop that shift as well as change its weights.
+        let (c, rho) = ([8.3, 7.9, 8.1], 5.0);
+        let pts = sphere_points(c, rho);
+        let e = Extent::new([0, 0, 0], [17, 17, 17]);
+        let blurred = ImplicitParams {
+            smoothing: CROSSING_SMOOTHING,
+            blur: 1.0,
+            ..params()
+        };
+        let from = LazyImplicit::new(pts.clone(), &e, &blurred);
+        let sibling = from.sibling(&params());
+        let direct = evaluate(pts, &e, &params());
+        let (mut defined, mut shifted) = (0, 0);
+        for p in e.points() {
+            for j in 0..2 {
+                let want = direct.value(j, p);
+                assert_eq!(
+                    sibling.value(j, p).map(f32::to_bits),
+                    want.map(f32::to_bits)
+                );
+                defined += want.is_some() as u32;
+                shifted += (from.value(j, p) != want) as u32;
+            }
+        }
+        assert!(
+            defined > 500 && shifted > 500,
+            "{defined} defined, {shifted} differ"
         );
     }
 }
