@@ -47,8 +47,9 @@
 //! 0.008 voxel; two touching spheres 0.082 → 0.016; `three` 0.052 → 0.042; the `cupping`
 //! cylinder 0.034 → 0.020. The labels' functions, which place the crossings the corrected
 //! ones disagree with, carry no correction ([`LazyImplicit::sibling`] derives it anew).
-//! On the reconstructed fixtures the medians got worse on 14 of 18 (e.g. `cone_steel_al_poly` 0.138 → 0.152, `ctl_air_plastic_i0_1e5` 0.039 → 0.047) while
-//! most 95th percentiles improved: a reconstruction's blur is not that Gaussian (the
+//! On the reconstructed fixtures the medians got worse on 14 of 18 (e.g.
+//! `cone_steel_al_poly` 0.138 → 0.152, `ctl_air_plastic_i0_1e5` 0.039 → 0.047) while most
+//! 95th percentiles improved: a reconstruction's blur is not that Gaussian (the
 //! cone-beam ball of `thin_shell` already sits outside its radius), and `H` read from
 //! noisy normals scatters flat faces. Hence opt-in.
 //!
