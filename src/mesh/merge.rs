@@ -28,8 +28,9 @@
 //! diagonal (physical length; a tie goes to the diagonal that holds the smallest key). A
 //! polygon with face vertices is fanned from its first face vertex. Where that would make
 //! a triangle of exactly zero area (at the f32 positions written) and the other diagonal,
-//! or a fan from another face vertex, would not, that one is taken. Either way every new edge is one no other polygon can have (a diagonal joins two
-//! cells that share only this grid edge; a face vertex belongs to exactly two polygons, and
+//! or a fan from another face vertex, would not, that one is taken. Either way every new
+//! edge is one no other polygon can have (a diagonal joins two cells that share only this
+//! grid edge; a face vertex belongs to exactly two polygons, and
 //! their other vertices differ), so triangulating never makes an edge non-manifold. The
 //! winding is kept, so every triangle's normal points from `back` into `front`.
 //!
