@@ -307,7 +307,8 @@ pub struct TuningArgs {
     /// The scanner's PSF width in voxels, if known (otherwise estimated from the edges).
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     pub psf: Option<f64>,
-    /// Gaussian pre-smoothing in voxels, for noisy scans.
+    /// Gaussian pre-smoothing of the gradients in voxels; 0 for none (default: chosen from
+    /// the scan's noise, up to 0.7 voxel where the noise is 4 % of the smallest contrast).
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     pub smooth: Option<f64>,
     /// Hysteresis thresholds.

@@ -248,6 +248,18 @@ pub enum MeshFormat {
     ThreeMf,
 }
 
+/// The pre-smoothing of Step 1's gradients (`--smooth`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Smoothing {
+    /// Chosen from the scan's noise (the flag absent):
+    /// [`crate::stage::edges::smooth::auto_width`].
+    Auto,
+    /// None (`--smooth 0`).
+    Off,
+    /// A Gaussian of this width in voxels.
+    Width(f64),
+}
+
 /// Everything `ctmesh extract` needs, checked.
 #[derive(Clone, Debug)]
 pub struct ExtractConfig {
@@ -270,7 +282,8 @@ pub struct ExtractConfig {
     pub labels: Option<PathBuf>,
     pub method: Method,
     pub psf: Option<f64>,
-    pub smooth: Option<f64>,
+    /// `--smooth`: the pre-smoothing of Step 1's gradients.
+    pub smooth: Smoothing,
     /// `--curvature-correction` ([`crate::stage::implicit`], "Curvature").
     pub curvature_correction: bool,
     pub paper_thresholds: bool,
@@ -482,7 +495,23 @@ impl ExtractConfig {
             }
         };
         let psf = positive("--psf", t.psf, 16.0)?;
-        let smooth = positive("--smooth", t.smooth, crate::stage::edges::MAX_SMOOTH)?;
+        let smooth = match t.smooth {
+            None => Smoothing::Auto,
+            Some(0.0) => Smoothing::Off,
+            Some(x) if x.is_finite() && x > 0.0 && x <= crate::stage::edges::MAX_SMOOTH => {
+                Smoothing::Width(x)
+            }
+            Some(x) => {
+                return Err(flag_error(
+                    "--smooth",
+                    format!(
+                        "expected 0 (no pre-smoothing) or a width in voxels in (0, {}], got {x}",
+                        crate::stage::edges::MAX_SMOOTH
+                    ),
+                )
+                .into());
+            }
+        };
         if !(t.lambda.is_finite() && t.lambda >= 0.0) {
             return Err(flag_error(
                 "--lambda",
@@ -566,7 +595,14 @@ impl ExtractConfig {
         put("--brick", format!("{:?}", self.run.brick));
         let opt = |v: Option<f64>| v.map_or("(not given)".to_string(), |x| x.to_string());
         put("--psf", opt(self.psf));
-        put("--smooth", opt(self.smooth));
+        put(
+            "--smooth",
+            match self.smooth {
+                Smoothing::Auto => "auto".to_string(),
+                Smoothing::Off => "0".to_string(),
+                Smoothing::Width(x) => x.to_string(),
+            },
+        );
         if self.curvature_correction {
             put("--curvature-correction", "on".into());
         }

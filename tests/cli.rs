@@ -373,6 +373,10 @@ fn bad_extract_flags_give_one_line_naming_the_flag() {
             "--lambda",
         ),
         (
+            vec!["-o".into(), out("m.ply"), "--smooth".into(), "-0.5".into()],
+            "--smooth: expected 0 (no pre-smoothing) or a width",
+        ),
+        (
             vec![
                 "-o".into(),
                 out("m.ply"),

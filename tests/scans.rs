@@ -98,18 +98,9 @@ const fn open(name: &'static str) -> Open {
 }
 
 const OPEN: &[Open] = &[
-    // Noise at I0 ≤ 10⁴: the edge-points scatter more than ISO50's crossings. At 10⁴–10⁵
-    // on the aluminium cylinder: both methods sit 0.04 voxel inside it (the detector blurs
-    // intensities, not their logarithm), and the curvature-corrected surface no longer
-    // offsets that with the outward bias of flat planes on a convex surface.
-    Open {
-        median: Some(0.140),
-        ..open("ctl_air_plastic_i0_1e3")
-    },
-    Open {
-        median: Some(0.112),
-        ..open("ctl_air_al_i0_1e3")
-    },
+    // At I0 10⁴–10⁵ on the aluminium cylinder: both methods sit 0.04 voxel inside it (the
+    // detector blurs intensities, not their logarithm), and the edges' planes no longer
+    // offset that with the outward bias of flat planes on a convex surface.
     Open {
         median: Some(0.046),
         ..open("ctl_air_al_i0_1e4")
@@ -119,16 +110,6 @@ const OPEN: &[Open] = &[
         ..open("ctl_air_al_i0_1e5")
     },
     // A box's sharp edges: dual contouring of ISO50's crossings keeps them sharper.
-    Open {
-        spurious: Some(0.011),
-        labels: Some(0.965),
-        median: Some(0.216),
-        ..open("ctl_plastic_al_i0_1e3")
-    },
-    Open {
-        median: Some(0.072),
-        ..open("ctl_plastic_al_i0_1e4")
-    },
     Open {
         median: Some(0.034),
         ..open("ctl_plastic_al_i0_1e5")
@@ -363,4 +344,55 @@ fn dump_wrong_faces(scene: &ctmesh::phantom::Scene, mesh: &ctmesh::mesh::Mesh) {
             cell.map(|x| x * 4)
         );
     }
+}
+
+/// The pre-smoothing a run chose, from its report: `(width, why)`.
+fn smoothing_of(volume: &Path, truth: &Truth, dir: &Path, extra: &[&str]) -> (Option<f64>, String) {
+    let rep = dir.join("report");
+    let r = rep.display().to_string();
+    let mut flags = vec!["--report", r.as_str()];
+    flags.extend(extra);
+    run(volume, truth, &dir.join("s.ply"), &flags);
+    let text = std::fs::read_to_string(rep.join("report.json")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let e = &v["job"]["edges"];
+    (
+        e["smooth"].as_f64(),
+        e["smooth_source"].as_str().unwrap().to_string(),
+    )
+}
+
+#[test]
+fn the_noisiest_scans_are_smoothed_by_default_the_quiet_ones_not_and_the_flag_decides() {
+    let dir = tempfile::tempdir().unwrap();
+    let scan = |n: &str| {
+        let v = data().join(format!("{n}.nrrd"));
+        let t = Truth::read(&data().join(format!("{n}.truth.json"))).unwrap();
+        (v, t)
+    };
+    // FBP at I0 = 10³: noise 6.7 % of the contrast.
+    let (v, t) = scan("ctl_air_plastic_i0_1e3");
+    let (w, why) = smoothing_of(&v, &t, dir.path(), &[]);
+    assert_eq!(w, Some(ctmesh::stage::edges::smooth::AUTO_WIDTH), "{why}");
+    assert!(why.starts_with("auto: noise 6."), "{why}");
+    // The choice does not depend on the bricks: the same mesh, byte for byte.
+    let a = std::fs::read(dir.path().join("s.ply")).unwrap();
+    run(
+        &v,
+        &t,
+        &dir.path().join("b.ply"),
+        &["--brick", "20,24,28", "--threads", "1"],
+    );
+    assert_eq!(a, std::fs::read(dir.path().join("b.ply")).unwrap());
+    // `--smooth 0` turns it off, and changes the mesh.
+    let (w, why) = smoothing_of(&v, &t, dir.path(), &["--smooth", "0"]);
+    assert_eq!((w, why.as_str()), (None, "--smooth 0"));
+    assert_ne!(a, std::fs::read(dir.path().join("s.ply")).unwrap());
+    let (w, _) = smoothing_of(&v, &t, dir.path(), &["--smooth", "1.2"]);
+    assert_eq!(w, Some(1.2));
+    // At I0 = 10⁵ (0.7 %) nothing is smoothed.
+    let (v, t) = scan("ctl_air_plastic_i0_1e5");
+    let (w, why) = smoothing_of(&v, &t, dir.path(), &[]);
+    assert_eq!(w, None, "{why}");
+    assert!(why.starts_with("auto: noise 0."), "{why}");
 }

@@ -15,7 +15,7 @@
 //!    from phase 3's runs, `f_j` evaluated only at the ends of crossed edges, dual
 //!    contouring of the core's cells and edges; the pieces merged by 64-bit vertex key.
 
-use crate::config::ExtractConfig;
+use crate::config::{ExtractConfig, Smoothing};
 use crate::grid::{Brick, BrickGrid, Extent, global_coord, global_index};
 use crate::materials::min_contrast;
 use crate::mesh::{Frame, Mesh, MeshError, MeshOut, MeshPiece, Pass, Quad, Totals, merge_slabs};
@@ -143,6 +143,9 @@ pub struct EdgeReport {
     pub t_low: f64,
     /// Maxwell scale of the gradient noise (CT value per physical length).
     pub noise_scale: f64,
+    /// The pre-smoothing of the gradients (voxels), and why.
+    pub smooth: Option<f64>,
+    pub smooth_source: String,
     /// The blur the data term reads thin parts with (physical units).
     pub data_blur: Option<DataBlur>,
     pub candidates: u64,
@@ -207,7 +210,11 @@ impl EdgeResult {
 pub fn edge_params(cfg: &ExtractConfig, volume: &dyn Volume) -> EdgeParams {
     let info = volume.info();
     let mut p = EdgeParams::new(info.dims, info.spacing);
-    p.smooth = cfg.smooth;
+    p.smooth = match cfg.smooth {
+        Smoothing::Width(s) => Some(s),
+        // Auto is resolved by the survey ([`step1`]).
+        Smoothing::Auto | Smoothing::Off => None,
+    };
     p.subvoxel = cfg.subvoxel;
     p.normals = cfg.normals;
     p
@@ -330,6 +337,61 @@ pub fn step1(
     let mut seconds = [0.0; 3];
     let clock = std::time::Instant::now();
 
+    // The pre-smoothing: given, or chosen from the noise of the unsmoothed gradients on the
+    // survey's first slabs (cheap, and the same slabs whatever the bricks).
+    let (smooth, source) = match cfg.smooth {
+        Smoothing::Width(s) => (Some(s), "--smooth".to_string()),
+        Smoothing::Off => (None, "--smooth 0".to_string()),
+        Smoothing::Auto => {
+            let raw = EdgeParams {
+                smooth: None,
+                ..params.clone()
+            };
+            let slabs = BrickGrid::new(
+                info.dims,
+                [
+                    cfg.run.brick[0],
+                    cfg.run.brick[1],
+                    edges::SURVEY_SLAB as u64,
+                ],
+                edges::halo(&raw),
+            );
+            let first = survey_rounds(&slabs)
+                .into_iter()
+                .next()
+                .map(|(_, b)| b)
+                .unwrap_or_default();
+            let mut hist = GradientHistogram::default();
+            driver.map_some_bricks_saved(
+                "noise",
+                SampleForm::Native,
+                volume,
+                &first,
+                None,
+                |b: &BrickData, scratch: &mut EdgeScratch| {
+                    edges::survey(b.samples(), &b.brick.sample, &b.brick.core, &raw, scratch)
+                        .map(|s| s.histogram)
+                        .map_err(ExtractError::from)
+                },
+                |_, h| {
+                    hist.merge(&h);
+                    Ok(())
+                },
+            )?;
+            let noise = edges::sigma::noise_scale(&hist) * std::f64::consts::SQRT_2 * params.d();
+            let contrast = min_contrast(&cfg.materials);
+            let w = edges::smooth::auto_width(noise, contrast);
+            let why = format!(
+                "auto: noise {:.1} % of the smallest contrast",
+                100.0 * noise / contrast
+            );
+            (w, why)
+        }
+    };
+    params.smooth = smooth;
+    report.smooth = smooth;
+    report.smooth_source = source;
+
     // Phase 1a, the survey: blur profiles and the |g| histogram, before any threshold is
     // known. Its bricks are one slab of SURVEY_SLAB planes high, read in the rounds of
     // SURVEY_EVERY while they find too few profiles.
@@ -396,7 +458,7 @@ pub fn step1(
     } else if let Some(psf) = cfg.psf {
         report.sigma_source = "--psf".into();
         Thresholds::Blur {
-            sigma: edges::field_sigma(psf, cfg.smooth),
+            sigma: edges::field_sigma(psf, smooth),
         }
     } else {
         let (est, inverted) = match blur {
@@ -652,7 +714,7 @@ pub fn edges_and_labels_in(
 
     // Phase 2: offset-points, read from the unsmoothed data, whose blur is the field's
     // less the pre-smoothing.
-    let raw_sigma = raw_blur(cfg, report.sigma_voxels, d);
+    let raw_sigma = raw_blur(&report, d);
     let oparams = OffsetParams {
         spacing: info.spacing,
         max_steps: cfg.max_steps,
@@ -975,8 +1037,13 @@ pub struct MeshResult {
 /// The oriented point sets `P_j` near `region` (METHOD.md Step 3): `(p, +n)` joins
 /// `P_{l+}` and `(p, −n)` joins `P_{l−}` where the two sides' labels differ.
 /// The data's own blur (physical): the field's `sigma_voxels` less the pre-smoothing.
-fn raw_blur(cfg: &ExtractConfig, sigma_voxels: Option<f64>, d: f64) -> Option<f64> {
-    sigma_voxels.map(|s| (s * s - cfg.smooth.unwrap_or(0.0).powi(2)).max(0.01).sqrt() * d)
+fn raw_blur(report: &EdgeReport, d: f64) -> Option<f64> {
+    report.sigma_voxels.map(|s| {
+        (s * s - report.smooth.unwrap_or(0.0).powi(2))
+            .max(0.01)
+            .sqrt()
+            * d
+    })
 }
 
 fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
@@ -1062,7 +1129,7 @@ pub fn mesh_edges_in(
     };
     // With --curvature-correction, the data's own blur (the field's less the pre-smoothing).
     let d = iparams.d();
-    let blur = raw_blur(cfg, res.report.sigma_voxels, d)
+    let blur = raw_blur(&res.report, d)
         .filter(|_| cfg.curvature_correction)
         .unwrap_or(0.0);
     let cross_params = ImplicitParams {

@@ -423,12 +423,18 @@ pub fn data_thresholds(
     let sigma_t = sigma.max(MIN_THRESHOLD_SIGMA);
     let (high, low) = thresholds(materials, spacing, Thresholds::Blur { sigma: sigma_t })?;
     let thin = 1.0 - (-(THIN_WALL * THIN_WALL) / (2.0 * sigma_t * sigma_t)).exp();
-    let a = hist.quantile(0.5).unwrap_or(0.0) / MAXWELL_MEDIAN;
+    let a = noise_scale(hist);
     Ok(DataThresholds {
         high: (thin * high).max(NOISE_HIGH * a),
         low: (thin * low).max(NOISE_LOW * a),
         noise_scale: a,
     })
+}
+
+/// The Maxwell scale of the gradient noise (CT value per physical length): the median `|g|`
+/// over [`MAXWELL_MEDIAN`] (most voxels lie inside materials).
+pub fn noise_scale(hist: &GradientHistogram) -> f64 {
+    hist.quantile(0.5).unwrap_or(0.0) / MAXWELL_MEDIAN
 }
 
 /// `T_low` held above the noise: `max(t_low, NOISE_FACTOR·median|g|)`, at most `t_high/2`.

@@ -1,5 +1,20 @@
-//! Optional pre-smoothing for noisy scans (`--smooth SIGMA`): a separable Gaussian of width
-//! σ voxels on every axis, truncated at [`SMOOTH_TRUNCATION`]·σ, whose radius joins the halo.
+//! Pre-smoothing for noisy scans (`--smooth SIGMA`): a separable Gaussian of width σ voxels
+//! on every axis, truncated at [`SMOOTH_TRUNCATION`]·σ, whose radius joins the halo. It
+//! shapes Step 1 only — which maxima of `|g|` are kept, and their normals; the offset-points,
+//! the step fits and the thin parts read the unsmoothed data.
+//!
+//! **Its width by default** ([`auto_width`]). The noise a reconstruction leaves, against the
+//! smallest contrast between two materials, decides: with `r = s/min|Δm|` (`s` the noise of
+//! one voxel, from the median `|g|` of the unsmoothed survey's first slabs), no smoothing
+//! below [`AUTO_FROM`], [`AUTO_WIDTH`] from [`AUTO_FULL`] up, linear in between (and none
+//! where that is under [`AUTO_MIN`]). At `r` of 5–14 % (filtered back-projections at
+//! I0 = 10³) the normals of the unsmoothed gradient tilt the step fits' lines, and noise
+//! maxima join the edges, more than the noise moves ISO50's level crossings; at `r` of
+//! 1–2 % smoothing only widens the field (and a thin part's profile in it) for nothing.
+//! On the FBP scans of `tests/data/scans/`, median vertex error with and without it:
+//! air|plastic at I0 = 10³ 0.115 / 0.138 voxel (ISO50 0.129), air|aluminium 0.091 / 0.108
+//! (0.102), plastic|aluminium 0.172 / 0.214 (0.176) with label accuracy 99.75 / 97.01 %
+//! (99.21 %), and at I0 = 10⁴ 0.059 / 0.069 (0.062).
 //!
 //! Each pass sums its taps in one fixed order per output voxel, so a smoothed value is the
 //! same whichever brick computes it — the condition for bit-identical edge-points
@@ -9,6 +24,29 @@ use crate::grid::Extent;
 
 /// The kernel is cut at this many σ (the dropped mass is below 10⁻⁴).
 pub const SMOOTH_TRUNCATION: f64 = 4.0;
+
+/// The noise share `r` of the smallest contrast below which nothing is smoothed.
+pub const AUTO_FROM: f64 = 0.02;
+/// ... and from which [`AUTO_WIDTH`] is.
+pub const AUTO_FULL: f64 = 0.04;
+/// The widest smoothing chosen by default (voxels).
+pub const AUTO_WIDTH: f64 = 0.7;
+/// The narrowest (voxels): below it, none.
+pub const AUTO_MIN: f64 = 0.3;
+
+/// The pre-smoothing chosen for noise `noise` per voxel against the smallest contrast
+/// `contrast` between two materials (both CT values): `None` where there is no noise to
+/// speak of.
+pub fn auto_width(noise: f64, contrast: f64) -> Option<f64> {
+    if !(noise > 0.0 && contrast > 0.0) {
+        return None;
+    }
+    let r = noise / contrast;
+    let w = AUTO_WIDTH * ((r - AUTO_FROM) / (AUTO_FULL - AUTO_FROM)).clamp(0.0, 1.0);
+    // A narrower kernel is all but a single tap (its neighbours' weights under 0.4 %):
+    // none is as good and costs nothing.
+    (w >= AUTO_MIN).then_some(w)
+}
 
 /// Stencil radius (voxels) of the smoothing of width `sigma` voxels.
 pub fn smooth_radius(sigma: f64) -> u64 {
@@ -107,6 +145,24 @@ fn reset(v: &mut Vec<f32>, len: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_default_width_follows_the_noise_share_of_the_contrast() {
+        let c = 7000.0;
+        assert_eq!(auto_width(0.0, c), None);
+        assert_eq!(auto_width(100.0, 0.0), None);
+        assert_eq!(auto_width(0.015 * c, c), None);
+        assert_eq!(auto_width(AUTO_FROM * c, c), None);
+        let half = auto_width(0.5 * (AUTO_FROM + AUTO_FULL) * c, c).unwrap();
+        assert!((half - 0.5 * AUTO_WIDTH).abs() < 1e-12, "{half}");
+        assert_eq!(auto_width(AUTO_FULL * c, c), Some(AUTO_WIDTH));
+        assert_eq!(auto_width(0.3 * c, c), Some(AUTO_WIDTH));
+        // Rising with the noise.
+        let w: Vec<f64> = (0..50)
+            .map(|k| auto_width(k as f64 * 0.001 * c, c).unwrap_or(0.0))
+            .collect();
+        assert!(w.windows(2).all(|p| p[0] <= p[1]), "{w:?}");
+    }
 
     #[test]
     fn weights_are_normalised_symmetric_gaussian_taps() {
