@@ -3,6 +3,14 @@
 
 pub type Vec3 = [f64; 3];
 
+/// `⌊x⌋` as an integer, exact for `|x| < 2⁶³` (NaN: 0): the library's `floor` is a call on
+/// a baseline x86-64 target, and the hot loops take it per sample.
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let i = x as i64;
+    i - ((i as f64) > x) as i64
+}
+
 pub fn dot(a: Vec3, b: Vec3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }

@@ -104,7 +104,7 @@
 //! every brick and every pass that evaluates it. Gradients `∇f_j(x)` (anywhere) sum the
 //! points cell by cell in a fixed spatial order, the same in both.
 
-use crate::geom::{cross, dot, normalize};
+use crate::geom::{cross, dot, floor_i64, normalize};
 use crate::grid::Extent;
 use crate::stage::contour::ImplicitField;
 use crate::stage::regions::UNDEFINED;
@@ -338,9 +338,9 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) 
             material: [p.material, q.material],
             members: 1 + pair.is_some() as usize,
             slab: p.slab,
-            lo: std::array::from_fn(|a| (p.pos[a] - big_r / sp[a]).ceil() as i64),
-            hi: std::array::from_fn(|a| (p.pos[a] + big_r / sp[a]).floor() as i64 + 1),
-            cell: std::array::from_fn(|a| p.pos[a].floor() as i64),
+            lo: std::array::from_fn(|a| -floor_i64(big_r / sp[a] - p.pos[a])),
+            hi: std::array::from_fn(|a| floor_i64(p.pos[a] + big_r / sp[a]) + 1),
+            cell: std::array::from_fn(|a| floor_i64(p.pos[a])),
             shape: [0.0; 6],
             shift: 0.0,
             mean_curvature: 0.0,
@@ -421,8 +421,8 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
         // The mean curvature alone, `Δn ≈ −H·Δp` in the tangent plane: one coefficient.
         let (mut hn, mut hd, mut nn) = (0.0f64, 0.0f64, 0.0f64);
         let box_ = Extent::new(
-            std::array::from_fn(|a| (t.pos[a] - pad[a]).floor() as i64),
-            std::array::from_fn(|a| (t.pos[a] + pad[a]).floor() as i64 + 1),
+            std::array::from_fn(|a| floor_i64(t.pos[a] - pad[a])),
+            std::array::from_fn(|a| floor_i64(t.pos[a] + pad[a]) + 1),
         );
         bins.visit_ball(&box_, t.pos, sp, reach, |u| {
             if u.id == t.id || u.material != t.material || u.members != t.members {
@@ -607,8 +607,8 @@ impl Bins {
         let n = params.n_materials;
         let reach: [f64; 3] = std::array::from_fn(|a| big_r / sp[a]);
         let box_ = Extent::new(
-            std::array::from_fn(|a| (x[a] - reach[a]).floor() as i64),
-            std::array::from_fn(|a| (x[a] + reach[a]).floor() as i64 + 1),
+            std::array::from_fn(|a| floor_i64(x[a] - reach[a])),
+            std::array::from_fn(|a| floor_i64(x[a] + reach[a]) + 1),
         );
         let far2 = big_r * big_r * FAR;
         // Per material: num, den, gnum[3], gden[3].
@@ -687,8 +687,8 @@ impl Bins {
         // One cell more on each side and a slightly larger radius than the scatter's
         // reach: the bounds tests below decide, the box only has to hold every candidate.
         let box_ = Extent::new(
-            std::array::from_fn(|a| (x[a] - big_r / sp[a]).floor() as i64 - 1),
-            std::array::from_fn(|a| (x[a] + big_r / sp[a]).floor() as i64 + 2),
+            std::array::from_fn(|a| floor_i64(x[a] - big_r / sp[a]) - 1),
+            std::array::from_fn(|a| floor_i64(x[a] + big_r / sp[a]) + 2),
         );
         let far2 = r2 * FAR;
         let slab = params.slab_scale();

@@ -77,7 +77,7 @@ impl ImplicitField for IsoField<'_> {
     fn gradient(&self, j: u8, x: [f64; 3]) -> Option<[f64; 3]> {
         let m = *self.materials.get(j as usize)?;
         // Trilinear I and ∇I at x.
-        let b: [i64; 3] = std::array::from_fn(|a| x[a].floor() as i64);
+        let b: [i64; 3] = std::array::from_fn(|a| crate::geom::floor_i64(x[a]));
         let t: [f64; 3] = std::array::from_fn(|a| x[a] - b[a] as f64);
         let (mut v, mut g) = (0.0, [0.0; 3]);
         for c in 0..8 {

@@ -70,6 +70,7 @@
 //! of the grid `|g|`) and the Hessian (second central differences); the profiles read `I` by
 //! Catmull-Rom.
 
+use crate::geom::floor_i64;
 use crate::grid::Extent;
 use crate::stage::regions::nearest_material;
 
@@ -335,7 +336,7 @@ impl<'a> Fields<'a> {
     #[inline]
     fn cell(&self, x: [f64; 3]) -> (usize, [f32; 3]) {
         let i: [usize; 3] =
-            std::array::from_fn(|a| (x[a].floor() as i64 - self.ext.min[a]).max(0) as usize);
+            std::array::from_fn(|a| (floor_i64(x[a]) - self.ext.min[a]).max(0) as usize);
         let t: [f32; 3] =
             std::array::from_fn(|a| (x[a] - (i[a] as i64 + self.ext.min[a]) as f64) as f32);
         (i[0] + self.stride[1] * i[1] + self.stride[2] * i[2], t)
@@ -369,10 +370,11 @@ impl<'a> Fields<'a> {
         let mut idx = [[0usize; 4]; 3];
         let mut w = [[0f64; 4]; 3];
         for a in 0..3 {
-            let f = x[a].floor();
+            let fi = floor_i64(x[a]);
+            let f = fi as f64;
             w[a] = catmull_rom(x[a] - f);
             let top = self.shape[a] as i64 - 1;
-            let base = f as i64 - self.ext.min[a];
+            let base = fi - self.ext.min[a];
             for (k, slot) in idx[a].iter_mut().enumerate() {
                 *slot = (base + k as i64 - 1).clamp(0, top) as usize * self.stride[a];
             }
@@ -416,7 +418,7 @@ impl<'a> Fields<'a> {
         let mut t = [0f64; 3];
         for a in 0..3 {
             let hi = self.shape[a].saturating_sub(3).max(1) as i64;
-            let f = (x[a].floor() as i64 - self.ext.min[a]).clamp(1, hi);
+            let f = (floor_i64(x[a]) - self.ext.min[a]).clamp(1, hi);
             base[a] = f as usize;
             t[a] = (x[a] - (f + self.ext.min[a]) as f64).clamp(0.0, 1.0);
         }
@@ -495,8 +497,15 @@ pub fn principal_axis(m: [[f64; 3]; 3]) -> (f64, [f64; 3]) {
                 continue;
             }
             let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-            let t = if theta >= 0.0 { 1.0 } else { -1.0 } / (theta.abs() + theta.hypot(1.0));
-            let c = 1.0 / t.hypot(1.0);
+            // `√(θ² + 1)` without the library's hypot (a call): |θ| is far below overflow
+            // here, and above 1e150 the rotation is the identity to f64 precision.
+            let root = if theta.abs() < 1e150 {
+                (theta * theta + 1.0).sqrt()
+            } else {
+                theta.abs()
+            };
+            let t = if theta >= 0.0 { 1.0 } else { -1.0 } / (theta.abs() + root);
+            let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             for row in a.iter_mut() {
                 let (kp, kq) = (row[p], row[q]);
