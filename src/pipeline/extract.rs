@@ -1060,14 +1060,22 @@ fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
         for by in lo[1]..=hi[1] {
             for bx in lo[0]..=hi[0] {
                 let bi = (bx + g.counts[0] * (by + g.counts[1] * bz)) as usize;
-                for &k in &res.by_brick[bi] {
+                let ks = &res.by_brick[bi];
+                debug_assert!(ks.windows(2).all(|w| w[0] < w[1]));
+                // Both lists ascend: the thin shifts are walked beside the brick's points.
+                let shifts = &res.thin_shifts;
+                let mut t = shifts.partition_point(|s| ks.first().is_some_and(|&k| s.0 < k));
+                for &k in ks {
                     let (e, l) = (&res.points[k as usize], res.labels[k as usize]);
                     if l[0] == l[1] || !region.contains(global_coord(vol.shape(), e.index)) {
                         continue;
                     }
                     let id = 2 * k as u64;
                     let n = e.n.map(f64::from);
-                    let slab = res.thin_shifts.binary_search_by_key(&k, |t| t.0).is_ok();
+                    while t < shifts.len() && shifts[t].0 < k {
+                        t += 1;
+                    }
+                    let slab = shifts.get(t).is_some_and(|s| s.0 == k);
                     out.push(OrientedPoint {
                         id,
                         pos: e.p,
