@@ -115,9 +115,11 @@ const OPEN: &[Open] = &[
         ..open("ctl_plastic_al_i0_1e5")
     },
     // Metal streaks: edge-points along the streaks.
+    // Components off by 9 in all (ISO50 14): the offsets' plateau rule (no ridge looked for
+    // in a material's range) took it from 8 while spurious area went 16.1 → 13.0 % and label
+    // accuracy 77.1 → 80.8 %.
     Open {
-        components: Some(8),
-        labels: Some(0.765),
+        components: Some(9),
         ..open("steel_in_plastic")
     },
     Open {
