@@ -1445,12 +1445,15 @@ pub fn mesh_iso_in(
             let field = IsoField::new(&b.values, &b.brick.sample, &cfg.materials);
             let lext = contour::label_extent(&b.brick.core).intersect(&grid.volume);
             let labels = field.labels(&lext);
-            let core_final: Vec<u8> = b
-                .brick
-                .core
-                .points()
-                .map(|p| labels.labels[lext.offset_of(p)])
-                .collect();
+            let core = &b.brick.core;
+            let nx = core.shape()[0] as usize;
+            let mut core_final: Vec<u8> = Vec::with_capacity(core.len() as usize);
+            for z in core.min[2]..core.max[2] {
+                for y in (core.min[1]..core.max[1]).filter(|_| nx > 0) {
+                    let o = lext.offset_of([core.min[0], y, z]);
+                    core_final.extend_from_slice(&labels.labels[o..o + nx]);
+                }
+            }
             let out =
                 contour::contour_brick(&b.brick.core, dims, &labels, &field, &cparams, scratch)?;
             Ok::<_, ExtractError>((core_final, out))

@@ -39,7 +39,12 @@ impl<'a> IsoField<'a> {
 
     /// The nearest material in value (ties: the lower index).
     pub fn label(&self, p: [i64; 3]) -> u8 {
-        let v = self.at(p) as f64;
+        self.nearest(self.at(p))
+    }
+
+    #[inline]
+    fn nearest(&self, v: f32) -> u8 {
+        let v = v as f64;
         let mut best = 0;
         for (j, m) in self.materials.iter().enumerate() {
             if (v - m).abs() < (v - self.materials[best]).abs() {
@@ -49,11 +54,22 @@ impl<'a> IsoField<'a> {
         best as u8
     }
 
-    /// Labels over `extent` (which must lie inside the samples).
+    /// Labels over `extent` (which must lie inside the samples), row by row.
     pub fn labels(&self, extent: &Extent) -> LabelBrick {
+        debug_assert!(extent.is_empty() || self.ext.contains_extent(extent));
+        let nx = extent.shape()[0] as usize;
+        let mut labels = Vec::with_capacity(extent.len() as usize);
+        if nx > 0 {
+            for z in extent.min[2]..extent.max[2] {
+                for y in extent.min[1]..extent.max[1] {
+                    let o = self.ext.offset_of([extent.min[0], y, z]);
+                    labels.extend(self.values[o..o + nx].iter().map(|&v| self.nearest(v)));
+                }
+            }
+        }
         LabelBrick {
             extent: *extent,
-            labels: extent.points().map(|p| self.label(p)).collect(),
+            labels,
         }
     }
 
@@ -65,6 +81,17 @@ impl<'a> IsoField<'a> {
             hi[a] += 1;
             0.5 * (self.at(hi) as f64 - self.at(lo) as f64)
         })
+    }
+
+    /// [`Self::grad_at`] and the value at grid point offset `o`, all of whose neighbours lie
+    /// inside the samples (no clamping: the same numbers).
+    #[inline]
+    fn inner_at(&self, o: usize, st: [usize; 3]) -> (f32, [f64; 3]) {
+        let v = self.values;
+        (
+            v[o],
+            std::array::from_fn(|a| 0.5 * (v[o + st[a]] as f64 - v[o - st[a]] as f64)),
+        )
     }
 }
 
@@ -79,6 +106,9 @@ impl ImplicitField for IsoField<'_> {
         // Trilinear I and ∇I at x.
         let b: [i64; 3] = std::array::from_fn(|a| crate::geom::floor_i64(x[a]));
         let t: [f64; 3] = std::array::from_fn(|a| x[a] - b[a] as f64);
+        // Every stencil point inside the samples: read them directly.
+        let inner = (0..3).all(|a| b[a] > self.ext.min[a] && b[a] + 2 < self.ext.max[a]);
+        let st = self.ext.strides();
         let (mut v, mut g) = (0.0, [0.0; 3]);
         for c in 0..8 {
             let o = [c & 1, (c >> 1) & 1, c >> 2];
@@ -86,8 +116,12 @@ impl ImplicitField for IsoField<'_> {
                 .map(|a| if o[a] == 1 { t[a] } else { 1.0 - t[a] })
                 .product();
             let p = [b[0] + o[0] as i64, b[1] + o[1] as i64, b[2] + o[2] as i64];
-            v += w * self.at(p) as f64;
-            let gp = self.grad_at(p);
+            let (vp, gp) = if inner {
+                self.inner_at(self.ext.offset_of(p), st)
+            } else {
+                (self.at(p), self.grad_at(p))
+            };
+            v += w * vp as f64;
             for a in 0..3 {
                 g[a] += w * gp[a];
             }
