@@ -319,6 +319,66 @@ impl HeldEdges {
     }
 }
 
+/// The survey's bricks: slabs of [`edges::SURVEY_SLAB`] planes, the job's brick wide.
+fn survey_slabs(cfg: &ExtractConfig, dims: [u64; 3], params: &EdgeParams) -> BrickGrid {
+    let shape = [
+        cfg.run.brick[0],
+        cfg.run.brick[1],
+        edges::SURVEY_SLAB as u64,
+    ];
+    BrickGrid::new(dims, shape, edges::halo(params))
+}
+
+/// The pre-smoothing and why: given, or chosen from the noise of the unsmoothed gradients
+/// on the survey's first slabs (cheap, and the same slabs whatever the bricks;
+/// [`edges::smooth::auto_width`]).
+fn choose_smoothing(
+    cfg: &ExtractConfig,
+    volume: &dyn Volume,
+    driver: &Driver,
+    params: &EdgeParams,
+) -> Result<(Option<f64>, String), ExtractError> {
+    match cfg.smooth {
+        Smoothing::Width(s) => return Ok((Some(s), "--smooth".to_string())),
+        Smoothing::Off => return Ok((None, "--smooth 0".to_string())),
+        Smoothing::Auto => {}
+    }
+    let raw = EdgeParams {
+        smooth: None,
+        ..params.clone()
+    };
+    let slabs = survey_slabs(cfg, volume.info().dims, &raw);
+    let first = survey_rounds(&slabs)
+        .into_iter()
+        .next()
+        .map(|(_, b)| b)
+        .unwrap_or_default();
+    let mut hist = GradientHistogram::default();
+    driver.map_some_bricks_saved(
+        "noise",
+        SampleForm::Native,
+        volume,
+        &first,
+        None,
+        |b: &BrickData, scratch: &mut EdgeScratch| {
+            edges::survey(b.samples(), &b.brick.sample, &b.brick.core, &raw, scratch)
+                .map(|s| s.histogram)
+                .map_err(ExtractError::from)
+        },
+        |_, h| {
+            hist.merge(&h);
+            Ok(())
+        },
+    )?;
+    let noise = edges::sigma::noise_scale(&hist) * std::f64::consts::SQRT_2 * params.d();
+    let contrast = min_contrast(&cfg.materials);
+    let why = format!(
+        "auto: noise {:.1} % of the smallest contrast",
+        100.0 * noise / contrast
+    );
+    Ok((edges::smooth::auto_width(noise, contrast), why))
+}
+
 /// METHOD.md Step 1 over the bricks: the survey, the blur and the thresholds, the
 /// detection with in-brick pruning, the hysteresis across bricks. Finished units go to
 /// (and come from) `work`'s checkpoints.
@@ -337,57 +397,7 @@ pub fn step1(
     let mut seconds = [0.0; 3];
     let clock = std::time::Instant::now();
 
-    // The pre-smoothing: given, or chosen from the noise of the unsmoothed gradients on the
-    // survey's first slabs (cheap, and the same slabs whatever the bricks).
-    let (smooth, source) = match cfg.smooth {
-        Smoothing::Width(s) => (Some(s), "--smooth".to_string()),
-        Smoothing::Off => (None, "--smooth 0".to_string()),
-        Smoothing::Auto => {
-            let raw = EdgeParams {
-                smooth: None,
-                ..params.clone()
-            };
-            let slabs = BrickGrid::new(
-                info.dims,
-                [
-                    cfg.run.brick[0],
-                    cfg.run.brick[1],
-                    edges::SURVEY_SLAB as u64,
-                ],
-                edges::halo(&raw),
-            );
-            let first = survey_rounds(&slabs)
-                .into_iter()
-                .next()
-                .map(|(_, b)| b)
-                .unwrap_or_default();
-            let mut hist = GradientHistogram::default();
-            driver.map_some_bricks_saved(
-                "noise",
-                SampleForm::Native,
-                volume,
-                &first,
-                None,
-                |b: &BrickData, scratch: &mut EdgeScratch| {
-                    edges::survey(b.samples(), &b.brick.sample, &b.brick.core, &raw, scratch)
-                        .map(|s| s.histogram)
-                        .map_err(ExtractError::from)
-                },
-                |_, h| {
-                    hist.merge(&h);
-                    Ok(())
-                },
-            )?;
-            let noise = edges::sigma::noise_scale(&hist) * std::f64::consts::SQRT_2 * params.d();
-            let contrast = min_contrast(&cfg.materials);
-            let w = edges::smooth::auto_width(noise, contrast);
-            let why = format!(
-                "auto: noise {:.1} % of the smallest contrast",
-                100.0 * noise / contrast
-            );
-            (w, why)
-        }
-    };
+    let (smooth, source) = choose_smoothing(cfg, volume, driver, &params)?;
     params.smooth = smooth;
     report.smooth = smooth;
     report.smooth_source = source;
@@ -396,15 +406,7 @@ pub fn step1(
     // known. Its bricks are one slab of SURVEY_SLAB planes high, read in the rounds of
     // SURVEY_EVERY while they find too few profiles.
     let grid = BrickGrid::new(info.dims, cfg.run.brick, edges::halo(&params));
-    let slabs = BrickGrid::new(
-        info.dims,
-        [
-            cfg.run.brick[0],
-            cfg.run.brick[1],
-            edges::SURVEY_SLAB as u64,
-        ],
-        edges::halo(&params),
-    );
+    let slabs = survey_slabs(cfg, info.dims, &params);
     let mut samples: Vec<BlurProfile> = Vec::new();
     let mut gradients = GradientHistogram::default();
     // The profiles are inverted on the driver's pool, a share of them (`estimate_blur_from`).
