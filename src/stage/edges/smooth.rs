@@ -12,9 +12,10 @@
 //! maxima join the edges, more than the noise moves ISO50's level crossings; at `r` of
 //! 1–2 % smoothing only widens the field (and a thin part's profile in it) for nothing.
 //! On the FBP scans of `tests/data/scans/`, median vertex error with and without it:
-//! air|plastic at I0 = 10³ 0.115 / 0.138 voxel (ISO50 0.129), air|aluminium 0.091 / 0.108
-//! (0.102), plastic|aluminium 0.172 / 0.214 (0.176) with label accuracy 99.75 / 97.01 %
-//! (99.21 %), and at I0 = 10⁴ 0.059 / 0.069 (0.062).
+//! air|plastic at I0 = 10³ 0.119 / 0.136 voxel (ISO50 0.129), air|aluminium 0.091 / 0.108
+//! (0.102), plastic|aluminium 0.173 / 0.213 (0.176) with label accuracy 99.70 / 96.94 %
+//! (99.21 %) and spurious area 0.02 / 1.05 % (0.02 %), and at I0 = 10⁴ 0.059 / 0.069
+//! (0.062).
 //!
 //! Each pass sums its taps in one fixed order per output voxel, so a smoothed value is the
 //! same whichever brick computes it — the condition for bit-identical edge-points
