@@ -1152,6 +1152,24 @@ fn eigenvalue_bounds(a: &[f64; 6]) -> Option<(f64, f64)> {
     Some((lmin, lmax))
 }
 
+/// The middle eigenvalue at most this share of the largest for [`rank_one_axis`].
+const RANK_ONE_GAP: f64 = 0.5;
+
+/// The unit eigenvector of the symmetric `a` (`xx, xy, xz, yy, yz, zz`) for its eigenvalue
+/// `l`, from the largest cross product of two rows of `a − l·I`; `None` where all are
+/// degenerate.
+fn rank_one_axis(a: &[f64; 6], l: f64) -> Option<Vector3<f64>> {
+    let r0 = Vector3::new(a[0] - l, a[1], a[2]);
+    let r1 = Vector3::new(a[1], a[3] - l, a[4]);
+    let r2 = Vector3::new(a[2], a[4], a[5] - l);
+    let c = [r0.cross(&r1), r0.cross(&r2), r1.cross(&r2)];
+    let best = c
+        .iter()
+        .max_by(|x, y| x.norm_squared().total_cmp(&y.norm_squared()))?;
+    let n = best.norm();
+    (n > 0.0 && n.is_finite()).then(|| best / n)
+}
+
 fn mass_point(pts: &[Crossing]) -> [f64; 3] {
     let mut m = [0.0; 3];
     for x in pts {
@@ -1215,11 +1233,24 @@ fn place_vertex(pts: &[Crossing], c: [i64; 3], svd_threshold: f64) -> ([f64; 3],
     let mut x = m;
     // Where every eigenvalue is clearly above the cut nothing is truncated and the
     // pseudo-inverse is the inverse: a Cholesky solve gives the same minimum, much cheaper.
-    let full_rank = eigenvalue_bounds(&a)
+    let bounds = eigenvalue_bounds(&a);
+    let full_rank = bounds
         .filter(|(lmin, lmax)| *lmin > 4.0 * cut2 * *lmax)
         .and_then(|_| ata.cholesky());
+    // Where one eigenvalue alone is above the cut (a plane: the commonest cell), its
+    // eigenvector is the cross product of two rows of `AᵀA − λI`, well conditioned while
+    // the other two lie far below it.
+    let plane = bounds.and_then(|(lmin, lmax)| {
+        let lmid = a[0] + a[3] + a[5] - lmin - lmax;
+        (lmax > 0.0 && lmid <= cut2 * lmax && lmid < RANK_ONE_GAP * lmax)
+            .then(|| rank_one_axis(&a, lmax))
+            .flatten()
+            .map(|v| (v, lmax))
+    });
     if let Some(ch) = full_rank {
         x += ch.solve(&atb);
+    } else if let Some((v, l)) = plane {
+        x += v * (v.dot(&atb) / l);
     } else {
         let eig = SymmetricEigen::new(ata);
         let lmax = eig.eigenvalues.amax();
@@ -1481,6 +1512,67 @@ mod tests {
                 assert!(t.patch.iter().filter(|&&p| p == k).count() >= 3, "{l:?}");
             }
         }
+    }
+
+    /// The pseudo-inverse solve by the full eigen decomposition, as the general path does.
+    fn by_eigen(pts: &[Crossing], cut: f64) -> [f64; 3] {
+        let m = Vector3::from(mass_point(pts));
+        let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
+        for x in pts {
+            let n = Vector3::from(x.normal);
+            ata += n * n.transpose();
+            atb += n * n.dot(&(Vector3::from(x.pos) - m));
+        }
+        let eig = SymmetricEigen::new(ata);
+        let lmax = eig.eigenvalues.amax();
+        let mut x = m;
+        for i in 0..3 {
+            let l = eig.eigenvalues[i];
+            if l > cut * cut * lmax {
+                let v = eig.eigenvectors.column(i);
+                x += v * (v.dot(&atb) / l);
+            }
+        }
+        [x[0], x[1], x[2]]
+    }
+
+    #[test]
+    fn a_nearly_planar_cell_takes_the_same_vertex_as_the_full_eigen_solve() {
+        use crate::geom::normalize;
+        // Crossings of tilted planes, their normals turned by up to a few degrees (rank one
+        // above the cut): the closed-form axis against nalgebra's decomposition.
+        let mut seed = 17u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut planar = 0;
+        for _ in 0..500 {
+            let n0 = normalize([rnd() - 0.5, rnd() - 0.5, rnd() - 0.5]);
+            let c = [0.3 + 0.4 * rnd(), 0.3 + 0.4 * rnd(), 0.3 + 0.4 * rnd()];
+            let pts: Vec<Crossing> = (0..3 + (rnd() * 4.0) as usize)
+                .map(|_| {
+                    let t = [rnd() - 0.5, rnd() - 0.5, rnd() - 0.5];
+                    let d = t[0] * n0[0] + t[1] * n0[1] + t[2] * n0[2];
+                    let pos = std::array::from_fn(|a| c[a] + 0.8 * (t[a] - d * n0[a]));
+                    let tilt = 0.05 * (rnd() - 0.5);
+                    let normal = normalize([n0[0] + tilt, n0[1] - tilt, n0[2] + 0.5 * tilt]);
+                    Crossing { pos, normal }
+                })
+                .collect();
+            let (x, clamped) = place_vertex(&pts, [0, 0, 0], 0.1);
+            if clamped {
+                continue;
+            }
+            planar += 1;
+            let want = by_eigen(&pts, 0.1);
+            for a in 0..3 {
+                assert!((x[a] - want[a]).abs() < 1e-9, "{x:?} vs {want:?}");
+            }
+        }
+        assert!(planar > 400, "{planar}");
     }
 
     #[test]
