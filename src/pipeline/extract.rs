@@ -1151,6 +1151,48 @@ pub fn mesh_edges_in(
     let reach = iparams.reach();
     let mut report = MeshReport::default();
 
+    // The sites' curvatures, fitted once for phases 3 and 4, brick by brick (each a pure
+    // function of a point's neighbours; a resume fits them again): per point, its shape
+    // operator and mean curvature. In memory while they fit an eighth of the memory limit,
+    // else in a scratch file of the work folder.
+    let bytes = res.points.len() as u64 * std::mem::size_of::<[f64; 7]>() as u64;
+    let cdir = match work {
+        Some(w) if bytes > cfg.run.memory_limit / 8 => Some(w.scratch()),
+        _ => None,
+    };
+    let mut curv: Spill<[f64; 7]> = Spill::new(cdir.as_deref(), "curvatures", res.points.len())
+        .map_err(|e| spill_error(&cdir, e))?;
+    let chalo = implicit::curvature_halo(&iparams);
+    let cgrid = BrickGrid::new(dims, cfg.run.brick, [0; 3]);
+    driver.run_ordered_saved(
+        "curvature",
+        "bricks",
+        cgrid.bricks(),
+        |b: &Brick| b.index,
+        None,
+        Ok::<_, ExtractError>,
+        |b: Brick, _: &mut ()| {
+            let pts = oriented_points(res, &b.core.pad_by(chalo));
+            Ok(implicit::curvatures(pts, &iparams, &b.core))
+        },
+        |_, list: Vec<(u64, implicit::Curvature)>| {
+            for (id, c) in list {
+                let r = &mut curv[(id / 2) as usize];
+                r[..6].copy_from_slice(&c.shape);
+                r[6] = c.mean;
+            }
+            Ok(())
+        },
+    )?;
+    let known = |id: u64| {
+        let r = &curv[(id / 2) as usize];
+        Some(implicit::Curvature {
+            shape: std::array::from_fn(|i| r[i]),
+            mean: r[6],
+        })
+    };
+    let known: implicit::Known = Some(&known);
+
     // Phase 3: labels on each core, kept as runs with the regions where none is defined.
     // The point floor reads the values around each core (the halo); every later use of the
     // grid is of its cores.
@@ -1170,7 +1212,12 @@ pub fn mesh_edges_in(
         units(work, "regions")?.as_ref(),
         |b: &BrickData, _: &mut ()| {
             let core = b.brick.core;
-            let f = implicit::evaluate(oriented_points(res, &core.pad_by(reach)), &core, &iparams);
+            let f = implicit::evaluate_known(
+                oriented_points(res, &core.pad_by(reach)),
+                &core,
+                &iparams,
+                known,
+            );
             let mut labels = f.labels();
             let sample = b.brick.sample;
             let trimmed = if cfg.value_floor {
@@ -1229,13 +1276,21 @@ pub fn mesh_edges_in(
             let core = b.core;
             let lext = contour::label_extent(&core).intersect(&grid.volume);
             let labels = regions::final_labels(&grid, &regions, &run_labels, &lext);
-            let core_final: Vec<u8> = core.points().map(|p| labels[lext.offset_of(p)]).collect();
+            let nx = core.shape()[0] as usize;
+            let mut core_final: Vec<u8> = Vec::with_capacity(core.len() as usize);
+            for z in core.min[2]..core.max[2] {
+                for y in (core.min[1]..core.max[1]).filter(|_| nx > 0) {
+                    let o = lext.offset_of([core.min[0], y, z]);
+                    core_final.extend_from_slice(&labels[o..o + nx]);
+                }
+            }
             let fext = contour::field_extent(&core, dims);
-            let field = implicit::CrossingField::new(
+            let field = implicit::CrossingField::new_known(
                 oriented_points(res, &fext.pad_by(reach)),
                 &fext,
                 &cross_params,
                 &iparams,
+                known,
             );
             let out = contour::contour_brick(
                 &core,

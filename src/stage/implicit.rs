@@ -30,7 +30,12 @@
 //! side's is its negative). On the wire median vertex error 0.175 → 0.151 voxel (ISO50
 //! 0.141); on the shell 0.146 → 0.126; on a sphere of radius 3 the largest error of `f`
 //! within half a voxel of the surface 0.20 → 0.04 voxel. A blur-rounded sharp rim is
-//! curved in the data and is followed as such.
+//! curved in the data and is followed as such. A point's `K` is a function of its
+//! neighbours alone, so a job fits each once ([`curvatures`], brick by brick over the
+//! points whose cell lies in the core) and phases 3 and 4 look them up ([`Known`]): the
+//! same bits as fitting them in every brick that reaches them, two and a half times fewer
+//! fits (1024×1024×240 part: regions 3.42 → 2.59 s, contour 4.51 → 3.09 s, the fitting
+//! pass 0.89 s).
 //!
 //! **The blur's curvature bias (`--curvature-correction`, off by default).** Blurring an
 //! indicator by a Gaussian of width σ is the heat flow for a time `σ²/2`, under which a
@@ -316,9 +321,88 @@ fn row_span(s: &Site, lo: i64, hi: i64, room: f64, sp: f64) -> (i64, i64) {
     (x0, x1.max(x0))
 }
 
+/// A site's shape operator and mean curvature, fitted once for the whole job
+/// ([`curvatures`]) and looked up by the id of its first member after.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Curvature {
+    /// [`Site::shape`]'s `xx, yy, zz, xy, xz, yz`.
+    pub shape: [f64; 6],
+    pub mean: f64,
+}
+
+/// The curvatures of the sites fitted before, by the id of a site's first member; `None`
+/// fits them here.
+pub type Known<'a> = Option<&'a (dyn Fn(u64) -> Option<Curvature> + Sync)>;
+
 /// Sites of id-sorted points, with the shape operators of those whose support reaches the
-/// cells of `extent` (the others only lend their normals to their neighbours').
-fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) -> Vec<Site> {
+/// cells of `extent` (the others only lend their normals to their neighbours'), or, with
+/// `known`, every site's looked up.
+fn sites_of(
+    points: &[OrientedPoint],
+    params: &ImplicitParams,
+    extent: &Extent,
+    known: Known,
+) -> Vec<Site> {
+    let mut out = bare_sites(points, params);
+    match known {
+        Some(k) => {
+            for t in &mut out {
+                if let Some(c) = k(t.id) {
+                    t.shape = c.shape;
+                    t.mean_curvature = c.mean;
+                }
+            }
+        }
+        None => {
+            let needed = extent.pad_by([1; 3]);
+            shape_operators(&mut out, params, |t| {
+                !(0..3).any(|a| t.hi[a] <= needed.min[a] || t.lo[a] >= needed.max[a])
+            });
+        }
+    }
+    set_shifts(&mut out, params);
+    out
+}
+
+/// The curvature of every site of id-sorted `points` whose cell lies in `core` (`points`
+/// must hold every point with its voxel in `core.pad_by(`[`curvature_halo`]`)`), by the id
+/// of its first member: a pure function of each site's neighbours, the same whichever brick
+/// fits it.
+pub fn curvatures(
+    mut points: Vec<OrientedPoint>,
+    params: &ImplicitParams,
+    core: &Extent,
+) -> Vec<(u64, Curvature)> {
+    points.sort_by_key(|p| p.id);
+    let mut sites = bare_sites(&points, params);
+    drop(points);
+    shape_operators(&mut sites, params, |t| core.contains(t.cell));
+    sites
+        .iter()
+        .filter(|t| core.contains(t.cell))
+        .map(|t| {
+            (
+                t.id,
+                Curvature {
+                    shape: t.shape,
+                    mean: t.mean_curvature,
+                },
+            )
+        })
+        .collect()
+}
+
+/// How far (voxels, on each axis) beyond a core [`curvatures`] needs the points: a site's
+/// neighbours lie within [`CURVATURE_REACH`]`·d` of it, and an edge-point's position within
+/// 1.5 voxels of its voxel.
+pub fn curvature_halo(params: &ImplicitParams) -> [u64; 3] {
+    std::array::from_fn(|a| {
+        ((CURVATURE_REACH * params.d()) / params.spacing[a] + 1.5).ceil() as u64 + 1
+    })
+}
+
+/// The sites of id-sorted points, without their shape operators.
+fn bare_sites(points: &[OrientedPoint], params: &ImplicitParams) -> Vec<Site> {
     let big_r = params.support();
     let sp = params.spacing;
     let mut out = Vec::with_capacity(points.len() / 2 + 1);
@@ -346,8 +430,6 @@ fn sites_of(points: &[OrientedPoint], params: &ImplicitParams, extent: &Extent) 
             mean_curvature: 0.0,
         });
     }
-    shape_operators(&mut out, params, &extent.pad_by([1; 3]));
-    set_shifts(&mut out, params);
     out
 }
 
@@ -388,7 +470,7 @@ const CURVATURE_MIN_NEIGHBOURS: usize = 5;
 /// `(1 − r/reach)²`, least squares; `K = 0` where fewer than [`CURVATURE_MIN_NEIGHBOURS`]
 /// or the fit is singular. A pure function of the sites within the reach, summed in the
 /// bins' fixed spatial order, so every brick gets the same bits.
-fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent) {
+fn shape_operators(sites: &mut [Site], params: &ImplicitParams, wanted: impl Fn(&Site) -> bool) {
     if sites.is_empty() {
         return;
     }
@@ -404,7 +486,7 @@ fn shape_operators(sites: &mut [Site], params: &ImplicitParams, needed: &Extent)
     let bins = Bins::new(sites, Extent::new(lo, hi));
     let pad: [f64; 3] = std::array::from_fn(|a| reach / sp[a]);
     for t in sites.iter_mut() {
-        if (0..3).any(|a| t.hi[a] <= needed.min[a] || t.lo[a] >= needed.max[a]) {
+        if !wanted(t) {
             continue;
         }
         let n = t.normal[0];
@@ -755,12 +837,22 @@ pub struct ImplicitBrick {
 /// point within `R` of those grid points (those with voxels in `extent.pad_by(reach)`);
 /// others are ignored.
 pub fn evaluate(
-    mut points: Vec<OrientedPoint>,
+    points: Vec<OrientedPoint>,
     extent: &Extent,
     params: &ImplicitParams,
 ) -> ImplicitBrick {
+    evaluate_known(points, extent, params, None)
+}
+
+/// [`evaluate`] with the sites' curvatures fitted before ([`curvatures`]).
+pub fn evaluate_known(
+    mut points: Vec<OrientedPoint>,
+    extent: &Extent,
+    params: &ImplicitParams,
+    known: Known,
+) -> ImplicitBrick {
     points.sort_by_key(|p| p.id);
-    let sites = sites_of(&points, params, extent);
+    let sites = sites_of(&points, params, extent, known);
     drop(points);
     let n = params.n_materials;
     let d = params.d();
@@ -1051,9 +1143,19 @@ impl LazyImplicit {
     /// (those with voxels in `extent.pad_by(reach)`), as for [`evaluate`]; values are
     /// given at the grid points of `extent` (`None` outside), gradients anywhere within
     /// `extent`'s cells.
-    pub fn new(mut points: Vec<OrientedPoint>, extent: &Extent, params: &ImplicitParams) -> Self {
+    pub fn new(points: Vec<OrientedPoint>, extent: &Extent, params: &ImplicitParams) -> Self {
+        Self::new_known(points, extent, params, None)
+    }
+
+    /// [`Self::new`] with the sites' curvatures fitted before ([`curvatures`]).
+    pub fn new_known(
+        mut points: Vec<OrientedPoint>,
+        extent: &Extent,
+        params: &ImplicitParams,
+        known: Known,
+    ) -> Self {
         points.sort_by_key(|p| p.id);
-        let sites = sites_of(&points, params, extent);
+        let sites = sites_of(&points, params, extent, known);
         drop(points);
         let bins = Bins::new(&sites, bins_region(extent, params));
         let mut by_id: Vec<u32> = (0..bins.sites.len() as u32).collect();
@@ -1286,7 +1388,18 @@ impl CrossingField {
         params: &ImplicitParams,
         labels: &ImplicitParams,
     ) -> Self {
-        let crossings = LazyImplicit::new(points, extent, params);
+        Self::new_known(points, extent, params, labels, None)
+    }
+
+    /// [`Self::new`] with the sites' curvatures fitted before ([`curvatures`]).
+    pub fn new_known(
+        points: Vec<OrientedPoint>,
+        extent: &Extent,
+        params: &ImplicitParams,
+        labels: &ImplicitParams,
+        known: Known,
+    ) -> Self {
+        let crossings = LazyImplicit::new_known(points, extent, params, known);
         let labels = crossings.sibling(labels);
         CrossingField { crossings, labels }
     }
@@ -1425,7 +1538,7 @@ mod tests {
         let p = params();
         let e = Extent::new([0, 0, 0], [17, 17, 17]);
         let b = evaluate(pts.clone(), &e, &p);
-        let sites = sites_of(&pts, &p, &e);
+        let sites = sites_of(&pts, &p, &e, None);
         for t in &sites {
             // K = I/ρ in the tangent plane of the inside's side: `nᵀKn = 0`, trace 2/ρ.
             let (q, _) = quadratic(&t.shape, t.normal[0]);
@@ -1909,5 +2022,62 @@ mod tests {
             defined > 500 && shifted > 500,
             "{defined} defined, {shifted} differ"
         );
+    }
+
+    #[test]
+    fn curvatures_fitted_once_by_cores_give_the_fields_fitted_in_place() {
+        // A sphere's points, their curvatures fitted core by core (2³ cores over the
+        // extent, each with its halo of points), then looked up: the labels' field and the
+        // crossings' bit for bit as where each fits its own, and the curvatures not zero.
+        let (c, rho) = ([8.3, 7.9, 8.1], 5.0);
+        let pts = sphere_points(c, rho);
+        let e = Extent::new([0, 0, 0], [17, 17, 17]);
+        let p = params();
+        let halo = curvature_halo(&p);
+        let mut table = std::collections::HashMap::new();
+        for z in [0, 9] {
+            for y in [0, 9] {
+                for x in [0, 9] {
+                    let core = Extent::new([x, y, z], [x + 9, y + 9, z + 9]);
+                    let near = core.pad_by(halo);
+                    let mine: Vec<OrientedPoint> = pts
+                        .iter()
+                        .filter(|q| near.contains(q.pos.map(|v| v.floor() as i64)))
+                        .copied()
+                        .collect();
+                    for (id, k) in curvatures(mine, &p, &core) {
+                        assert!(table.insert(id, k).is_none(), "site {id} fitted twice");
+                    }
+                }
+            }
+        }
+        assert!(table.values().any(|k| k.mean.abs() > 0.05), "no curvature");
+        let known = |id: u64| table.get(&id).copied();
+        let known: Known = Some(&known);
+        let direct = evaluate(pts.clone(), &e, &p);
+        let looked_up = evaluate_known(pts.clone(), &e, &p, known);
+        let crossing = ImplicitParams {
+            smoothing: CROSSING_SMOOTHING,
+            slab: SLAB,
+            ..params()
+        };
+        let lazy = CrossingField::new(pts.clone(), &e, &crossing, &p);
+        let lazy_known = CrossingField::new_known(pts, &e, &crossing, &p, known);
+        let mut defined = 0;
+        for q in e.points() {
+            for j in 0..2 {
+                let want = direct.value(j, q);
+                assert_eq!(
+                    looked_up.value(j, q).map(f32::to_bits),
+                    want.map(f32::to_bits)
+                );
+                assert_eq!(
+                    lazy_known.value(j, q).map(f32::to_bits),
+                    lazy.value(j, q).map(f32::to_bits)
+                );
+                defined += want.is_some() as u32;
+            }
+        }
+        assert!(defined > 500, "{defined}");
     }
 }
