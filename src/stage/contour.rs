@@ -1541,13 +1541,8 @@ mod tests {
         use crate::geom::normalize;
         // Crossings of tilted planes, their normals turned by up to a few degrees (rank one
         // above the cut): the closed-form axis against nalgebra's decomposition.
-        let mut seed = 17u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = crate::stage::regions::tests::lcg(17);
+        let mut rnd = move || next() as f64 / 4294967296.0;
         let mut planar = 0;
         for _ in 0..500 {
             let n0 = normalize([rnd() - 0.5, rnd() - 0.5, rnd() - 0.5]);

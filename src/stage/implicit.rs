@@ -1991,6 +1991,10 @@ mod tests {
         );
     }
 
+    fn assert_same_bits(got: Option<f32>, want: Option<f32>) {
+        assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits));
+    }
+
     #[test]
     fn a_sibling_under_other_weights_is_the_field_made_under_them() {
         // A sphere's points carry curvature, so a blur shifts their terms: a sibling taken
@@ -2010,10 +2014,7 @@ mod tests {
         for p in e.points() {
             for j in 0..2 {
                 let want = direct.value(j, p);
-                assert_eq!(
-                    sibling.value(j, p).map(f32::to_bits),
-                    want.map(f32::to_bits)
-                );
+                assert_same_bits(sibling.value(j, p), want);
                 defined += want.is_some() as u32;
                 shifted += (from.value(j, p) != want) as u32;
             }
@@ -2067,14 +2068,8 @@ mod tests {
         for q in e.points() {
             for j in 0..2 {
                 let want = direct.value(j, q);
-                assert_eq!(
-                    looked_up.value(j, q).map(f32::to_bits),
-                    want.map(f32::to_bits)
-                );
-                assert_eq!(
-                    lazy_known.value(j, q).map(f32::to_bits),
-                    lazy.value(j, q).map(f32::to_bits)
-                );
+                assert_same_bits(looked_up.value(j, q), want);
+                assert_same_bits(lazy_known.value(j, q), lazy.value(j, q));
                 defined += want.is_some() as u32;
             }
         }
