@@ -143,7 +143,8 @@ pub struct EdgeReport {
     pub t_low: f64,
     /// Maxwell scale of the gradient noise (CT value per physical length).
     pub noise_scale: f64,
-    /// The pre-smoothing of the gradients (voxels), and why.
+    /// The pre-smoothing of the gradients (voxels; `None`: none), and why (`--smooth`, or the
+    /// noise share of the smallest contrast that chose it).
     pub smooth: Option<f64>,
     pub smooth_source: String,
     /// The blur the data term reads thin parts with (physical units).
