@@ -89,6 +89,29 @@ impl Extent {
         [1, s[0] as usize, (s[0] * s[1]) as usize]
     }
 
+    /// The offsets, in a buffer laid out over `self` (x fastest), of the rows of `part`
+    /// (which must lie inside `self`), in `part`'s order.
+    pub fn rows_of(&self, part: &Extent) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        debug_assert!(part.is_empty() || self.contains_extent(part));
+        let (p, nx) = (*part, part.shape()[0] as usize);
+        (p.min[2]..p.max[2])
+            .flat_map(move |z| (p.min[1]..p.max[1]).map(move |y| (y, z)))
+            .filter(move |_| nx > 0)
+            .map(move |(y, z)| {
+                let o = self.offset_of([p.min[0], y, z]);
+                o..o + nx
+            })
+    }
+
+    /// The values of `data` (laid out over `self`) on `part`, copied row by row.
+    pub fn crop<T: Copy>(&self, data: &[T], part: &Extent) -> Vec<T> {
+        let mut out = Vec::with_capacity(part.len() as usize);
+        for r in self.rows_of(part) {
+            out.extend_from_slice(&data[r]);
+        }
+        out
+    }
+
     /// Every point inside, x fastest then y then z.
     pub fn points(&self) -> impl Iterator<Item = [i64; 3]> + '_ {
         let e = *self;
@@ -194,6 +217,21 @@ pub fn global_coord(dims: [u64; 3], i: u64) -> [i64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_crop_holds_the_parts_points_in_its_order() {
+        let whole = Extent::new([-2, 1, 3], [5, 6, 8]);
+        let data: Vec<usize> = (0..whole.len() as usize).collect();
+        for part in [
+            Extent::new([0, 2, 4], [3, 5, 7]),
+            Extent::new([-2, 1, 3], [5, 6, 8]),
+            Extent::new([4, 5, 7], [5, 6, 8]),
+            Extent::new([1, 2, 4], [1, 5, 7]),
+        ] {
+            let want: Vec<usize> = part.points().map(|p| whole.offset_of(p)).collect();
+            assert_eq!(whole.crop(&data, &part), want, "{part:?}");
+        }
+    }
 
     #[test]
     fn cores_tile_the_volume_exactly_for_odd_shapes() {

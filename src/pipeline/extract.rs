@@ -1037,8 +1037,6 @@ pub struct MeshResult {
     pub report: MeshReport,
 }
 
-/// The oriented point sets `P_j` near `region` (METHOD.md Step 3): `(p, +n)` joins
-/// `P_{l+}` and `(p, −n)` joins `P_{l−}` where the two sides' labels differ.
 /// The data's own blur (physical): the field's `sigma_voxels` less the pre-smoothing.
 fn raw_blur(report: &EdgeReport, d: f64) -> Option<f64> {
     report.sigma_voxels.map(|s| {
@@ -1049,6 +1047,8 @@ fn raw_blur(report: &EdgeReport, d: f64) -> Option<f64> {
     })
 }
 
+/// The oriented point sets `P_j` near `region` (METHOD.md Step 3): `(p, +n)` joins
+/// `P_{l+}` and `(p, −n)` joins `P_{l−}` where the two sides' labels differ.
 fn oriented_points(res: &EdgeResult, region: &Extent) -> Vec<OrientedPoint> {
     let g = &res.grid;
     let vol = g.volume;
@@ -1156,13 +1156,14 @@ pub fn mesh_edges_in(
     // function of a point's neighbours; a resume fits them again): per point, its shape
     // operator and mean curvature. In memory while they fit an eighth of the memory limit,
     // else in a scratch file of the work folder.
-    let bytes = res.points.len() as u64 * std::mem::size_of::<[f64; 7]>() as u64;
+    let bytes = res.points.len() as u64 * std::mem::size_of::<implicit::Curvature>() as u64;
     let cdir = match work {
         Some(w) if bytes > cfg.run.memory_limit / 8 => Some(w.scratch()),
         _ => None,
     };
-    let mut curv: Spill<[f64; 7]> = Spill::new(cdir.as_deref(), "curvatures", res.points.len())
-        .map_err(|e| spill_error(&cdir, e))?;
+    let mut curv: Spill<implicit::Curvature> =
+        Spill::new(cdir.as_deref(), "curvatures", res.points.len())
+            .map_err(|e| spill_error(&cdir, e))?;
     let chalo = implicit::curvature_halo(&iparams);
     let cgrid = BrickGrid::new(dims, cfg.run.brick, [0; 3]);
     driver.run_ordered_saved(
@@ -1178,20 +1179,12 @@ pub fn mesh_edges_in(
         },
         |_, list: Vec<(u64, implicit::Curvature)>| {
             for (id, c) in list {
-                let r = &mut curv[(id / 2) as usize];
-                r[..6].copy_from_slice(&c.shape);
-                r[6] = c.mean;
+                curv[(id / 2) as usize] = c;
             }
             Ok(())
         },
     )?;
-    let known = |id: u64| {
-        let r = &curv[(id / 2) as usize];
-        Some(implicit::Curvature {
-            shape: std::array::from_fn(|i| r[i]),
-            mean: r[6],
-        })
-    };
+    let known = |id: u64| Some(curv[(id / 2) as usize]);
     let known: implicit::Known = Some(&known);
 
     // Phase 3: labels on each core, kept as runs with the regions where none is defined.
@@ -1226,14 +1219,7 @@ pub fn mesh_edges_in(
             } else {
                 0
             };
-            let sx = core.shape()[0] as usize;
-            let mut core_values = Vec::with_capacity(core.len() as usize);
-            for z in core.min[2]..core.max[2] {
-                for y in core.min[1]..core.max[1] {
-                    let o = sample.offset_of([core.min[0], y, z]);
-                    core_values.extend_from_slice(&b.values[o..o + sx]);
-                }
-            }
+            let core_values = sample.crop(&b.values, &core);
             let r = regions::local_regions(&core, &labels, &core_values, &values);
             Ok::<_, ExtractError>((r, trimmed))
         },
@@ -1277,14 +1263,7 @@ pub fn mesh_edges_in(
             let core = b.core;
             let lext = contour::label_extent(&core).intersect(&grid.volume);
             let labels = regions::final_labels(&grid, &regions, &run_labels, &lext);
-            let nx = core.shape()[0] as usize;
-            let mut core_final: Vec<u8> = Vec::with_capacity(core.len() as usize);
-            for z in core.min[2]..core.max[2] {
-                for y in (core.min[1]..core.max[1]).filter(|_| nx > 0) {
-                    let o = lext.offset_of([core.min[0], y, z]);
-                    core_final.extend_from_slice(&labels[o..o + nx]);
-                }
-            }
+            let core_final = lext.crop(&labels, &core);
             let fext = contour::field_extent(&core, dims);
             let field = implicit::CrossingField::new_known(
                 oriented_points(res, &fext.pad_by(reach)),
@@ -1503,15 +1482,7 @@ pub fn mesh_iso_in(
             let field = IsoField::new(&b.values, &b.brick.sample, &cfg.materials);
             let lext = contour::label_extent(&b.brick.core).intersect(&grid.volume);
             let labels = field.labels(&lext);
-            let core = &b.brick.core;
-            let nx = core.shape()[0] as usize;
-            let mut core_final: Vec<u8> = Vec::with_capacity(core.len() as usize);
-            for z in core.min[2]..core.max[2] {
-                for y in (core.min[1]..core.max[1]).filter(|_| nx > 0) {
-                    let o = lext.offset_of([core.min[0], y, z]);
-                    core_final.extend_from_slice(&labels.labels[o..o + nx]);
-                }
-            }
+            let core_final = lext.crop(&labels.labels, &b.brick.core);
             let out =
                 contour::contour_brick(&b.brick.core, dims, &labels, &field, &cparams, scratch)?;
             Ok::<_, ExtractError>((core_final, out))

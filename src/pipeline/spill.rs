@@ -28,6 +28,8 @@ unsafe impl Plain for f64 {}
 unsafe impl<T: Plain, const N: usize> Plain for [T; N] {}
 // SAFETY: `EdgePoint` is `u64`, `[f64; 3]`, `[f32; 3]`, `f32`, `f32` (plus tail padding).
 unsafe impl Plain for crate::stage::edges::EdgePoint {}
+// SAFETY: `Curvature` is `[f64; 6]` and `f64` (`repr(C)`, no padding).
+unsafe impl Plain for crate::stage::implicit::Curvature {}
 // SAFETY: `PackedOffset` holds only numbers (see its definition).
 unsafe impl Plain for crate::stage::offsets::PackedOffset {}
 

@@ -1155,6 +1155,40 @@ fn eigenvalue_bounds(a: &[f64; 6]) -> Option<(f64, f64)> {
 /// The middle eigenvalue at most this share of the largest for [`rank_one_axis`].
 const RANK_ONE_GAP: f64 = 0.5;
 
+/// The pseudo-inverse step `Σ vᵢ(vᵢ·Aᵀb)/λᵢ` over the eigenpairs of `AᵀA` above the cut
+/// (`cut2` of the largest), by a full eigen decomposition, added to `x` term by term.
+fn eigen_step(ata: Matrix3<f64>, atb: &Vector3<f64>, cut2: f64, x: &mut Vector3<f64>) {
+    let eig = SymmetricEigen::new(ata);
+    let lmax = eig.eigenvalues.amax();
+    if lmax > 0.0 {
+        for i in 0..3 {
+            let l = eig.eigenvalues[i];
+            if l > cut2 * lmax {
+                let v = eig.eigenvectors.column(i);
+                *x += v * (v.dot(atb) / l);
+            }
+        }
+    }
+}
+
+/// [`eigen_step`] where one eigenvalue alone is above the cut (a plane: the commonest
+/// cell), `(lmin, lmax)` the bounds of [`eigenvalue_bounds`]: that eigenvector is the cross
+/// product of two rows of `AᵀA − λI`, well conditioned while the other two lie far below
+/// it. `None` where that is not the case.
+fn plane_step(
+    a: &[f64; 6],
+    (lmin, lmax): (f64, f64),
+    atb: &Vector3<f64>,
+    cut2: f64,
+) -> Option<Vector3<f64>> {
+    let lmid = a[0] + a[3] + a[5] - lmin - lmax;
+    if !(lmax > 0.0 && lmid <= cut2 * lmax && lmid < RANK_ONE_GAP * lmax) {
+        return None;
+    }
+    let v = rank_one_axis(a, lmax)?;
+    Some(v * (v.dot(atb) / lmax))
+}
+
 /// The unit eigenvector of the symmetric `a` (`xx, xy, xz, yy, yz, zz`) for its eigenvalue
 /// `l`, from the largest cross product of two rows of `a − l·I`; `None` where all are
 /// degenerate.
@@ -1237,32 +1271,12 @@ fn place_vertex(pts: &[Crossing], c: [i64; 3], svd_threshold: f64) -> ([f64; 3],
     let full_rank = bounds
         .filter(|(lmin, lmax)| *lmin > 4.0 * cut2 * *lmax)
         .and_then(|_| ata.cholesky());
-    // Where one eigenvalue alone is above the cut (a plane: the commonest cell), its
-    // eigenvector is the cross product of two rows of `AᵀA − λI`, well conditioned while
-    // the other two lie far below it.
-    let plane = bounds.and_then(|(lmin, lmax)| {
-        let lmid = a[0] + a[3] + a[5] - lmin - lmax;
-        (lmax > 0.0 && lmid <= cut2 * lmax && lmid < RANK_ONE_GAP * lmax)
-            .then(|| rank_one_axis(&a, lmax))
-            .flatten()
-            .map(|v| (v, lmax))
-    });
     if let Some(ch) = full_rank {
         x += ch.solve(&atb);
-    } else if let Some((v, l)) = plane {
-        x += v * (v.dot(&atb) / l);
+    } else if let Some(step) = bounds.and_then(|b| plane_step(&a, b, &atb, cut2)) {
+        x += step;
     } else {
-        let eig = SymmetricEigen::new(ata);
-        let lmax = eig.eigenvalues.amax();
-        if lmax > 0.0 {
-            for i in 0..3 {
-                let l = eig.eigenvalues[i];
-                if l > cut2 * lmax {
-                    let v = eig.eigenvectors.column(i);
-                    x += v * (v.dot(&atb) / l);
-                }
-            }
-        }
+        eigen_step(ata, &atb, cut2, &mut x);
     }
     let lo: [f64; 3] = std::array::from_fn(|a| c[a] as f64 + CELL_MARGIN);
     let hi: [f64; 3] = std::array::from_fn(|a| (c[a] + 1) as f64 - CELL_MARGIN);
@@ -1514,60 +1528,38 @@ mod tests {
         }
     }
 
-    /// The pseudo-inverse solve by the full eigen decomposition, as the general path does.
-    fn by_eigen(pts: &[Crossing], cut: f64) -> [f64; 3] {
-        let m = Vector3::from(mass_point(pts));
-        let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
-        for x in pts {
-            let n = Vector3::from(x.normal);
-            ata += n * n.transpose();
-            atb += n * n.dot(&(Vector3::from(x.pos) - m));
-        }
-        let eig = SymmetricEigen::new(ata);
-        let lmax = eig.eigenvalues.amax();
-        let mut x = m;
-        for i in 0..3 {
-            let l = eig.eigenvalues[i];
-            if l > cut * cut * lmax {
-                let v = eig.eigenvectors.column(i);
-                x += v * (v.dot(&atb) / l);
-            }
-        }
-        [x[0], x[1], x[2]]
-    }
-
     #[test]
-    fn a_nearly_planar_cell_takes_the_same_vertex_as_the_full_eigen_solve() {
+    fn a_nearly_planar_cell_takes_the_same_step_as_the_full_eigen_solve() {
         use crate::geom::normalize;
-        // Crossings of tilted planes, their normals turned by up to a few degrees (rank one
-        // above the cut): the closed-form axis against nalgebra's decomposition.
+        // `AᵀA` of the normals of tilted planes turned by up to a few degrees (one
+        // eigenvalue above the cut), and random `Aᵀb`: the closed-form axis against
+        // nalgebra's decomposition; two clear directions are no plane.
         let mut next = crate::stage::regions::tests::lcg(17);
         let mut rnd = move || next() as f64 / 4294967296.0;
-        let mut planar = 0;
-        for _ in 0..500 {
+        let cut2 = 0.01;
+        for k in 0..500 {
             let n0 = normalize([rnd() - 0.5, rnd() - 0.5, rnd() - 0.5]);
-            let c = [0.3 + 0.4 * rnd(), 0.3 + 0.4 * rnd(), 0.3 + 0.4 * rnd()];
-            let pts: Vec<Crossing> = (0..3 + (rnd() * 4.0) as usize)
-                .map(|_| {
-                    let t = [rnd() - 0.5, rnd() - 0.5, rnd() - 0.5];
-                    let d = t[0] * n0[0] + t[1] * n0[1] + t[2] * n0[2];
-                    let pos = std::array::from_fn(|a| c[a] + 0.8 * (t[a] - d * n0[a]));
-                    let tilt = 0.05 * (rnd() - 0.5);
-                    let normal = normalize([n0[0] + tilt, n0[1] - tilt, n0[2] + 0.5 * tilt]);
-                    Crossing { pos, normal }
-                })
-                .collect();
-            let (x, clamped) = place_vertex(&pts, [0, 0, 0], 0.1);
-            if clamped {
-                continue;
+            let mut a = [0.0; 6];
+            for _ in 0..3 + (rnd() * 4.0) as usize {
+                let t = 0.05 * (rnd() - 0.5);
+                let n = normalize([n0[0] + t, n0[1] - t, n0[2] + 0.5 * t]);
+                let (x, y, z) = (n[0], n[1], n[2]);
+                for (s, v) in a.iter_mut().zip([x * x, x * y, x * z, y * y, y * z, z * z]) {
+                    *s += v;
+                }
             }
-            planar += 1;
-            let want = by_eigen(&pts, 0.1);
-            for a in 0..3 {
-                assert!((x[a] - want[a]).abs() < 1e-9, "{x:?} vs {want:?}");
-            }
+            let atb = Vector3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5);
+            let ata = Matrix3::new(a[0], a[1], a[2], a[1], a[3], a[4], a[2], a[4], a[5]);
+            let bounds = eigenvalue_bounds(&a).expect("not a multiple of the identity");
+            let step = plane_step(&a, bounds, &atb, cut2).expect("a plane");
+            let mut want = Vector3::zeros();
+            eigen_step(ata, &atb, cut2, &mut want);
+            assert!((step - want).norm() < 1e-9, "{k}: {step:?} vs {want:?}");
         }
-        assert!(planar > 400, "{planar}");
+        // Two planes at right angles: no plane step.
+        let a = [1.0, 0.0, 0.0, 1.0, 0.0, 0.0];
+        let b = eigenvalue_bounds(&a).unwrap();
+        assert!(plane_step(&a, b, &Vector3::new(1.0, 1.0, 0.0), cut2).is_none());
     }
 
     #[test]

@@ -323,6 +323,7 @@ fn row_span(s: &Site, lo: i64, hi: i64, room: f64, sp: f64) -> (i64, i64) {
 
 /// A site's shape operator and mean curvature, fitted once for the whole job
 /// ([`curvatures`]) and looked up by the id of its first member after.
+#[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Curvature {
     /// [`Site::shape`]'s `xx, yy, zz, xy, xz, yz`.

@@ -11,6 +11,7 @@
 use crate::grid::Extent;
 use crate::materials::Material;
 use crate::stage::contour::{ImplicitField, LabelBrick};
+use crate::stage::regions::nearest_material;
 
 /// Stencil of the field: `∇I` at a point takes central differences at the cell corners.
 pub const HALO: u64 = 2;
@@ -44,28 +45,14 @@ impl<'a> IsoField<'a> {
 
     #[inline]
     fn nearest(&self, v: f32) -> u8 {
-        let v = v as f64;
-        let mut best = 0;
-        for (j, m) in self.materials.iter().enumerate() {
-            if (v - m).abs() < (v - self.materials[best]).abs() {
-                best = j;
-            }
-        }
-        best as u8
+        nearest_material(v as f64, &self.materials) as u8
     }
 
-    /// Labels over `extent` (which must lie inside the samples), row by row.
+    /// Labels over `extent` (which must lie inside the samples), read row by row.
     pub fn labels(&self, extent: &Extent) -> LabelBrick {
-        debug_assert!(extent.is_empty() || self.ext.contains_extent(extent));
-        let nx = extent.shape()[0] as usize;
         let mut labels = Vec::with_capacity(extent.len() as usize);
-        if nx > 0 {
-            for z in extent.min[2]..extent.max[2] {
-                for y in extent.min[1]..extent.max[1] {
-                    let o = self.ext.offset_of([extent.min[0], y, z]);
-                    labels.extend(self.values[o..o + nx].iter().map(|&v| self.nearest(v)));
-                }
-            }
+        for r in self.ext.rows_of(extent) {
+            labels.extend(self.values[r].iter().map(|&v| self.nearest(v)));
         }
         LabelBrick {
             extent: *extent,

@@ -37,7 +37,7 @@
 //!
 //! A point whose value lies within a given material's tolerance and within [`RIDGE_NOISE`]
 //! noise deviations of its value reads that material: no ridge is looked for there
-//! ([`in_range`]). A ridge stands that far above its foot at least, so a part whose ridge
+//! ([`ridge_of`]). A ridge stands that far above its foot at least, so a part whose ridge
 //! ends there reaches its material, and what the walks find on a plateau is the noise's.
 //! On the reconstructed scans this halves the offsets stage (1024×1024×240 part: 6.7 →
 //! 3.3 s) and moves the figures by little: steel in plastic, spurious area 16.1 → 13.0 %,
@@ -790,18 +790,27 @@ fn ridge_at(
     ))
 }
 
-/// Whether the offset-point's value lies within [`RIDGE_NOISE`] noise deviations of a given
-/// material's value (and its tolerance): it reads that material, and no ridge is looked for
-/// (module docs, "Thin parts").
-#[inline]
-fn in_range(q: &OffsetPoint, params: &OffsetParams) -> bool {
+/// The ridge the offset-point `q` stands on ([`ridge_at`]), none where its value lies within
+/// [`RIDGE_NOISE`] noise deviations of a given material's value (and its tolerance): it
+/// reads that material, and no ridge is looked for (module docs, "Thin parts").
+fn ridge_of(
+    f: &Fields,
+    q: &OffsetPoint,
+    prm: &OffsetParams,
+    buf: &mut Vec<f64>,
+) -> Option<(Ridge, Axis)> {
     let v = q.value as f64;
-    let reach = RIDGE_NOISE * params.noise;
-    params
+    let reach = RIDGE_NOISE * prm.noise;
+    let in_range = prm
         .material_values
         .iter()
-        .zip(&params.material_tols)
-        .any(|(m, t)| (v - m).abs() <= t.min(reach))
+        .zip(&prm.material_tols)
+        .any(|(m, t)| (v - m).abs() <= t.min(reach));
+    if in_range {
+        None
+    } else {
+        ridge_at(f, q.pos, prm, buf)
+    }
 }
 
 /// Where a ridge's fitted middle lies (voxel units) and the axis across the part
@@ -1161,11 +1170,7 @@ pub fn offsets(
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
             let mut centre = [f32::NAN; 2];
             for (q, c) in pair.iter_mut().zip(centre.iter_mut()) {
-                let r = if in_range(q, params) {
-                    None
-                } else {
-                    ridge_at(&f, q.pos, params, &mut buf)
-                };
+                let r = ridge_of(&f, q, params, &mut buf);
                 q.ridge = r.map(|r| r.0);
                 if let Some((_, axis)) = r
                     && crate::geom::dot(axis.dir, e.normal).abs() >= THIN_AXIS_COS
@@ -1248,9 +1253,7 @@ pub fn sides(
         .map(|e| {
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
             for q in pair.iter_mut() {
-                if !in_range(q, params) {
-                    q.ridge = ridge_at(&f, q.pos, params, &mut buf).map(|r| r.0);
-                }
+                q.ridge = ridge_of(&f, q, params, &mut buf).map(|r| r.0);
             }
             let around = [1.0, -1.0].map(|side: f64| {
                 let q = pair[(side < 0.0) as usize].pos;
