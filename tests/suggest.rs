@@ -391,3 +391,37 @@ fn materials_auto_refuses_flags_beside_it_and_a_volume_of_one_material() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn thin_only_parts_thick_enough_to_tell_are_their_material() {
+    // Steel only as three plates beside an aluminium block in air, 3.5 and 5 voxels thick
+    // under a blur of 0.8 (their tops 3 % and 0.2 % short of the steel), tilted off the grid: the
+    // steel is told from the plates' ridges (their tops, their areas and the blur of the
+    // block's step edges), and the plates' rims, which fall shorter, make no material.
+    for half in [1.75, 2.5] {
+        let plates = (0..3)
+            .map(|k| Primitive {
+                shape: Shape::cuboid(
+                    [34.3 + half, 10.2 + 9.0 * k as f64, 20.1],
+                    [half, 3.8, 12.0],
+                    [1.0, 0.2, -0.1],
+                ),
+                material: 2,
+                priority: 2,
+            })
+            .collect();
+        let (scene, s) = scene_with("thin_steel", 0.8, plates);
+        let values: Vec<f64> = scene.materials.iter().map(|m| m.value).collect();
+        eprintln!("thin steel {}: {} {:?}", 2.0 * half, s.flags(), s.notes);
+        assert_eq!(judge(&values, &s), None, "{}: {}", 2.0 * half, s.flags());
+        if half < 2.0 {
+            // No voxel of the thinner plates is flat: their ridges alone tell the steel.
+            assert_eq!(
+                s.materials[2].source,
+                ctmesh::suggest::Source::Thin,
+                "{:?}",
+                s.materials[2]
+            );
+        }
+    }
+}

@@ -1228,7 +1228,17 @@ pub struct Around {
     /// above (or below) its surroundings across a thin part or beside a junction, which a
     /// material's plateau does not.
     pub across: f32,
+    /// On a ridge (or valley), `I` at its fitted middle: the part's own height, which a
+    /// Gaussian fitted to a part thick enough to level off overshoots. NaN elsewhere, and
+    /// where the middle slopes along the part by more than [`TOP_SLOPE`] of the ridge's
+    /// height per blur width (beyond [`TOP_NOISE`] noise deviations per voxel): near a
+    /// rim or a corner, where the part falls short of its height (by 1.2 % at that slope).
+    pub top: f32,
 }
+
+/// See [`Around::top`]: `φ(2.27) = 0.03`, `1 − Φ(2.27) = 1.2 %`.
+const TOP_SLOPE: f64 = 0.03;
+const TOP_NOISE: f64 = 3.0;
 
 /// The two descended offset-points of every edge-point (`+n` side first), each with the
 /// ridge of the thin part it stands on, if any, and the values around it ([`Around`],
@@ -1252,8 +1262,26 @@ pub fn sides(
         .iter()
         .map(|e| {
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
-            for q in pair.iter_mut() {
-                q.ridge = ridge_of(&f, q, params, &mut buf).map(|r| r.0);
+            let mut tops = [f32::NAN; 2];
+            for (q, top) in pair.iter_mut().zip(&mut tops) {
+                let found = ridge_of(&f, q, params, &mut buf);
+                q.ridge = found.map(|r| r.0);
+                if let Some((r, axis)) = found
+                    && let Some(sigma) = params.sigma
+                {
+                    // Its slope along the part (across it, the middle is flat).
+                    let g = f.gradient(axis.centre).map(f64::from);
+                    let across = (0..3).map(|a| g[a] * axis.dir[a]).sum::<f64>();
+                    let along = (0..3)
+                        .map(|a| (g[a] - across * axis.dir[a]).powi(2))
+                        .sum::<f64>()
+                        .sqrt();
+                    let flat = TOP_SLOPE * (r.peak as f64).abs() / sigma
+                        + TOP_NOISE * params.noise / params.d();
+                    if along <= flat {
+                        *top = f.value_cubic(axis.centre) as f32;
+                    }
+                }
             }
             let around = [1.0, -1.0].map(|side: f64| {
                 let q = pair[(side < 0.0) as usize].pos;
@@ -1267,6 +1295,7 @@ pub fn sides(
                 Around {
                     beyond: at(e.normal, side * reach) as f32,
                     across: across as f32,
+                    top: tops[(side < 0.0) as usize],
                 }
             });
             (pair, around)

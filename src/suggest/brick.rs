@@ -286,8 +286,10 @@ pub struct Side {
     pub beyond: f32,
     pub across: f32,
     pub stop: Stop,
-    /// The ridge (or valley) of the thin part the point stands on, if any.
+    /// The ridge (or valley) of the thin part the point stands on, if any, and `I` at its
+    /// fitted middle ([`offsets::Around::top`]; NaN without a ridge).
     pub ridge: Option<Ridge>,
+    pub top: f32,
 }
 
 /// A sampled edge-point: its global index, `|g|` and both sides (`+n` first).
@@ -384,6 +386,7 @@ pub fn edge_samples(
                 across: a.across,
                 stop: q.stop,
                 ridge: q.ridge,
+                top: a.top,
             };
             EdgeSample {
                 index: p.index,

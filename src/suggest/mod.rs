@@ -47,7 +47,10 @@
 //!    [`MIN_INSIDE`] voxels; else (a small part) the edge readings'.
 //! 6. **Thin parts.** A ridge of height `P` and area `A` over a foot `b` is what a plate of
 //!    contrast `Δ` and width `w = A/Δ` shows under the blur σ where
-//!    `P = Δ·erf(w/(2√2σ))`. A ridge that no candidate predicts is inverted for `Δ`; where
+//!    `P = Δ·erf(w/(2√2σ))`. A ridge that no candidate predicts is inverted for `Δ`, from
+//!    the value at its fitted middle over its foot's material (the fitted Gaussian's
+//!    height overshoots a plate that levels off, by 5 % at 4 blur widths; the middles of
+//!    rims and corners, which slope along the part, are left out); where
 //!    the inversion is well conditioned — the blur measured on step edges, and `Δ` known to
 //!    ±6 % for a ridge height known to 2 % and a blur to 5 % ([`WELL_CONDITIONED`]: a plate
 //!    at least about [`THIN_TOLD`] blur widths thick) — the ridges that agree on `b + Δ`
@@ -730,7 +733,8 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     let wide = sigma.map(|s| RIDGE_WIDE * s * d);
     let mut readings = vec![0.0; bins.n];
     let mut spike_edges = vec![0u64; bins.n];
-    let mut ridges: Vec<(f64, f64, f64)> = Vec::new();
+    // Per ridge: its fit's height, area and foot, and the value at its fitted middle.
+    let mut ridges: Vec<(f64, f64, f64, f64)> = Vec::new();
     let mut reading_list: Vec<(f64, f64)> = Vec::new();
     let mut steps: Vec<(f64, f64)> = Vec::new();
     for e in &ev.edges {
@@ -742,9 +746,10 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                 && r.area.is_finite()
                 && r.base.is_finite()
                 && r.peak != 0.0
+                && s.top.is_finite()
                 && !wide.is_some_and(|w| ridge_width(&r) >= w)
             {
-                ridges.push((r.peak as f64, r.area as f64, r.base as f64));
+                ridges.push((r.peak as f64, r.area as f64, r.base as f64, s.top as f64));
             }
         }
         if let [Some(u), Some(v)] = lv
@@ -870,7 +875,6 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     // at least as high (a rod, a ball or a part beside another stands lower); the others
     // are parts of a brighter material than any candidate, found where their inversion
     // is well conditioned.
-    let mut implied = vec![0.0; bins.n];
     let mut implied_list: Vec<(f64, f64)> = Vec::new();
     let mut unknown = 0u64;
     let mut unknown_peak: Vec<f64> = Vec::new();
@@ -878,7 +882,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     // survey's estimate, on thin parts only, is theirs and biased), no ridge is inverted.
     let blur_of_steps = step_sigmas.len() as f64 >= MIN_READINGS;
     if let Some(sig) = sigma.map(|s| s * d) {
-        for &(peak, area, base) in &ridges {
+        for &(peak, area, base, top) in &ridges {
             let sign = peak.signum();
             let (p, ar) = (peak.abs(), area.abs());
             let Some(k) = nearest(&cands, base) else {
@@ -921,6 +925,10 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                 // A dark band darker than every material: a streak more often than a gap.
                 continue;
             }
+            // The plate's own height over its foot's material: the value on its top, where
+            // the fit's height is not (a Gaussian fitted to a plate thick enough to tell
+            // overshoots its flat top, by 5 % at 4 blur widths, and sinks its base).
+            let p = top - foot.value;
             // A lower ridge, or a sharper blur, for a plate of the same area: a lower contrast.
             let lo = ridge_contrast(
                 p * (1.0 - RIDGE_PRECISION),
@@ -934,8 +942,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             );
             match (ridge_contrast(p, ar, sig), lo, hi) {
                 (Some(dl), Some(l), Some(u)) if blur_of_steps && u / l <= WELL_CONDITIONED => {
-                    let v = base + dl;
-                    implied[bins.of(v)] += 1.0;
+                    let v = foot.value + dl;
                     implied_list.push((v, noise));
                 }
                 _ => {
@@ -946,6 +953,21 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         }
     }
     let mut thin_made = false;
+    // The values implied lie above every voxel's where the plates fall short of them: the
+    // value bins go on as far (to at most four times the histogram's span).
+    let tbins = Bins {
+        n: implied_list
+            .iter()
+            .map(|&(v, _)| ((v - bins.lo) / bins.width).ceil())
+            .fold(bins.n as f64, f64::max)
+            .min(4.0 * bins.n as f64) as usize,
+        ..bins
+    };
+    implied_list.retain(|&(v, _)| v < tbins.lo + tbins.n as f64 * tbins.width);
+    let mut implied = vec![0.0; tbins.n];
+    for &(v, _) in &implied_list {
+        implied[tbins.of(v)] += 1.0;
+    }
     if implied_list.len() as f64 >= MIN_THIN {
         let smoothed = smooth(&implied, h.max(0.01 * (bins.n as f64)));
         // Beyond every candidate's reach (its drift and noise): else it is that one's.
@@ -955,8 +977,8 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             .fold(f64::NEG_INFINITY, f64::max);
         let mut made: Vec<f64> = Vec::new();
         for p in peaks(&smoothed) {
-            let v0 = bins.centre(p as f64);
-            let (m, s, mass) = local_stats(&implied, bins, v0, (0.05 * v0.abs()).max(s0));
+            let v0 = tbins.centre(p as f64);
+            let (m, s, mass) = local_stats(&implied, tbins, v0, (0.05 * v0.abs()).max(s0));
             if mass >= MIN_THIN
                 && m > top
                 && made.iter().all(|&v| (v - m).abs() > MERGE_SPREADS * s)
