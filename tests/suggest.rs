@@ -239,24 +239,43 @@ fn scene_with(name: &str, psf: f64, extra: Vec<Primitive>) -> (Scene, Suggestion
 
 #[test]
 fn a_small_dense_inclusion_is_suggested_though_it_makes_no_histogram_peak() {
-    // A steel ball of radius 3 (113 voxels, 0.1 % of the volume) beside an aluminium
-    // block in air.
-    let (scene, s) = scene_with(
-        "inclusion",
-        0.8,
-        vec![Primitive {
-            shape: Shape::Sphere {
-                centre: [37.3, 24.6, 20.2],
-                radius: 3.0,
-            },
-            material: 2,
-            priority: 2,
-        }],
-    );
-    let values: Vec<f64> = scene.materials.iter().map(|m| m.value).collect();
-    eprintln!("inclusion: {}", s.flags());
-    assert_eq!(judge(&values, &s), None, "{}", s.flags());
-    assert!(s.materials[2].edges > 0, "{:?}", s.materials[2]);
+    // A steel ball beside an aluminium block in air, at two sub-voxel positions: of radius
+    // 3 (113 voxels, 0.1 % of the volume), whose edges level off and read the steel; of
+    // radius 2.6 (74 voxels), whose middle stays 4 % short of the steel under the blur,
+    // its edges' readings lifted as a ball's; and of radius 2.45 (62 voxels), told from its
+    // ridges as a ball's alone (as a plate's they read low, and their fitted foot sinks
+    // below the air's noise).
+    for centre in [[37.3, 24.6, 20.2], [36.6, 25.3, 19.7]] {
+        for (radius, levels) in [(3.0, true), (2.6, true), (2.45, false)] {
+            let (scene, s) = scene_with(
+                "inclusion",
+                0.8,
+                vec![Primitive {
+                    shape: Shape::Sphere { centre, radius },
+                    material: 2,
+                    priority: 2,
+                }],
+            );
+            let values: Vec<f64> = scene.materials.iter().map(|m| m.value).collect();
+            eprintln!(
+                "inclusion {radius} {centre:?}: {} {:?}",
+                s.flags(),
+                s.materials.get(2)
+            );
+            assert_eq!(
+                judge(&values, &s),
+                None,
+                "{radius} {centre:?}: {}",
+                s.flags()
+            );
+            let steel = &s.materials[2];
+            if levels {
+                assert!(steel.edges > 0, "{steel:?}");
+            } else {
+                assert_eq!(steel.source, ctmesh::suggest::Source::Thin, "{steel:?}");
+            }
+        }
+    }
 }
 
 #[test]

@@ -1234,6 +1234,9 @@ pub struct Around {
     /// height per blur width (beyond [`TOP_NOISE`] noise deviations per voxel): near a
     /// rim or a corner, where the part falls short of its height (by 1.2 % at that slope).
     pub top: f32,
+    /// With [`Around::top`], the eigenvalues of the Hessian there (physical units): the
+    /// directions the part curves in (a plate one, a rod two, a ball three).
+    pub bends: [f32; 3],
 }
 
 /// See [`Around::top`]: `φ(2.27) = 0.03`, `1 − Φ(2.27) = 1.2 %`.
@@ -1262,8 +1265,8 @@ pub fn sides(
         .iter()
         .map(|e| {
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
-            let mut tops = [f32::NAN; 2];
-            for (q, top) in pair.iter_mut().zip(&mut tops) {
+            let (mut tops, mut bends) = ([f32::NAN; 2], [[f32::NAN; 3]; 2]);
+            for ((q, top), bend) in pair.iter_mut().zip(&mut tops).zip(&mut bends) {
                 let found = ridge_of(&f, q, params, &mut buf);
                 q.ridge = found.map(|r| r.0);
                 if let Some((r, axis)) = found
@@ -1280,6 +1283,10 @@ pub fn sides(
                         + TOP_NOISE * params.noise / params.d();
                     if along <= flat {
                         *top = f.value_cubic(axis.centre) as f32;
+                        let h = f.hessian(axis.centre);
+                        let m = nalgebra::Matrix3::from_fn(|i, j| h[i][j]);
+                        let e = m.symmetric_eigenvalues();
+                        *bend = [e[0] as f32, e[1] as f32, e[2] as f32];
                     }
                 }
             }
@@ -1296,6 +1303,7 @@ pub fn sides(
                     beyond: at(e.normal, side * reach) as f32,
                     across: across as f32,
                     top: tops[(side < 0.0) as usize],
+                    bends: bends[(side < 0.0) as usize],
                 }
             });
             (pair, around)

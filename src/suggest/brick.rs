@@ -19,6 +19,9 @@ use crate::stage::edges::{self, EdgeError, EdgeParams, EdgeScratch, Samples};
 use crate::stage::offsets::{self, EdgeInput, OffsetParams, Ridge, Stop};
 use crate::stats::Histogram;
 
+/// The joint histogram's value bins reach this share of the volume's range beyond it at
+/// both ends ([`JointHistogram::like`]).
+pub const PAD_SHARE: f64 = 0.125;
 /// `|g|` bins per octave of the joint histogram.
 pub const G_PER_OCTAVE: f64 = 4.0;
 /// `|g|` bins: bin 0 below [`JointHistogram::g_min`], then [`G_PER_OCTAVE`] per octave.
@@ -41,15 +44,23 @@ impl JointHistogram {
     /// Empty, over the value bins of `h`; `|g|` bins reaching up from
     /// `span/d · 2^(2 − G_BINS/G_PER_OCTAVE)` (the steepest step a central difference sees
     /// is `span/(2d)` per axis).
+    ///
+    /// The value bins go on [`PAD_SHARE`] of their count beyond both ends of `h`'s (the
+    /// same width): the values read on the edges of a part too small to reach its
+    /// material's value, and the plateaus inferred from them, lie beyond every voxel's.
     pub fn like(h: &Histogram, d: f64) -> JointHistogram {
         let span = (h.hi - h.lo).max(f64::MIN_POSITIVE);
         let octaves = (G_BINS - 1) as f64 / G_PER_OCTAVE;
+        let n = h.counts.len();
+        let pad = (n as f64 * PAD_SHARE).ceil() as usize;
+        let width = (h.hi - h.lo) / n as f64;
+        let bins = n + 2 * pad;
         JointHistogram {
-            lo: h.lo,
-            hi: h.hi,
-            bins: h.counts.len(),
+            lo: h.lo - pad as f64 * width,
+            hi: h.hi + pad as f64 * width,
+            bins,
             g_min: span / d * (2.0f64).powf(2.0 - octaves),
-            counts: vec![0; h.counts.len() * G_BINS],
+            counts: vec![0; bins * G_BINS],
         }
     }
 
@@ -290,6 +301,8 @@ pub struct Side {
     /// fitted middle ([`offsets::Around::top`]; NaN without a ridge).
     pub ridge: Option<Ridge>,
     pub top: f32,
+    /// The eigenvalues of the Hessian at that middle ([`offsets::Around::bends`]).
+    pub bends: [f32; 3],
 }
 
 /// A sampled edge-point: its global index, `|g|` and both sides (`+n` first).
@@ -387,6 +400,7 @@ pub fn edge_samples(
                 stop: q.stop,
                 ridge: q.ridge,
                 top: a.top,
+                bends: a.bends,
             };
             EdgeSample {
                 index: p.index,

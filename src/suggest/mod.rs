@@ -33,7 +33,11 @@
 //!    enough to level off between its faces: a small ball, a pin). Both readings of a step
 //!    are moved out to the plateaus the blurred step tends to ([`plateaus`]: the sides
 //!    stop where `|g|` has fallen to a share of the edge's, short of the plateau by the
-//!    Gaussian tail beyond).
+//!    Gaussian tail beyond) — but a side on a ball or a rod that levels off reads the
+//!    value its middle and ridge area imply ([`thin`]: such a part's middle stays short of
+//!    its material, by 4 % for a ball 2.9 blur widths in radius). The joint histogram's
+//!    value bins reach an eighth of the range beyond both ends, where these readings of
+//!    parts that never reach their value lie.
 //! 4. **Candidates.** Peaks of the step readings, smoothed by `s`, with at least
 //!    [`MIN_READINGS`] readings; and peaks of the flat voxels' histogram (`|g| < 3a`)
 //!    holding at least [`MIN_BULK_SHARE`] of the voxels. Candidates closer than
@@ -47,10 +51,12 @@
 //!    [`MIN_INSIDE`] voxels; else (a small part) the edge readings'.
 //! 6. **Thin parts.** A ridge of height `P` and area `A` over a foot `b` is what a plate of
 //!    contrast `Δ` and width `w = A/Δ` shows under the blur σ where
-//!    `P = Δ·erf(w/(2√2σ))`. A ridge that no candidate predicts is inverted for `Δ`, from
-//!    the value at its fitted middle over its foot's material (the fitted Gaussian's
-//!    height overshoots a plate that levels off, by 5 % at 4 blur widths; the middles of
-//!    rims and corners, which slope along the part, are left out); where
+//!    `P = Δ·erf(w/(2√2σ))` (a rod's or a ball's, told by the Hessian at the middle, in
+//!    [`thin`]). A ridge that no candidate predicts is inverted for `Δ`, from the value at
+//!    its fitted middle over its foot's material (the fitted Gaussian's height overshoots
+//!    a plate that levels off, by 5 % at 4 blur widths, and sinks its foot, which
+//!    [`FOOT_SHARE`] allows for; the middles of rims and corners, which slope along the
+//!    part, are left out); where
 //!    the inversion is well conditioned — the blur measured on step edges, and `Δ` known to
 //!    ±6 % for a ridge height known to 2 % and a blur to 5 % ([`WELL_CONDITIONED`]: a plate
 //!    at least about [`THIN_TOLD`] blur widths thick) — the ridges that agree on `b + Δ`
@@ -66,6 +72,7 @@
 //!    least 2 % of it. Values and tolerances are rounded as `-m` prints them.
 
 pub mod brick;
+pub mod thin;
 
 use serde::Serialize;
 
@@ -254,8 +261,11 @@ const SQRT_2PI: f64 = 2.506_628_274_631_000_7;
 /// high, less this share (and [`EXPLAIN_NOISE`] noise deviations).
 const EXPLAIN_SHARE: f64 = 0.1;
 const EXPLAIN_NOISE: f64 = 3.0;
-/// A ridge's foot lies within this many spreads of a material's value.
+/// A ridge's foot lies within this many spreads of a material's value, and this share of
+/// its height (a Gaussian fitted to a part that levels off sinks its base, by 2–3 % of
+/// the contrast for a plate 4 blur widths thick or a ball 2.7 in radius).
 const FOOT_SPREADS: f64 = 3.0;
+const FOOT_SHARE: f64 = 0.05;
 /// The relative precision of a ridge's height for its inversion (the fit's) ...
 const RIDGE_PRECISION: f64 = 0.02;
 /// ... and of the blur.
@@ -446,40 +456,6 @@ fn local_stats(c: &[f64], bins: Bins, start: f64, spread: f64) -> (f64, f64, f64
         }
     }
     out
-}
-
-/// `Δ > 0` with `Δ·erf(A/(2√2σΔ)) = P` (a plate's ridge height under the blur σ), for
-/// `0 < P < A/(σ√(2π))`; `None` outside that (the thin limit or beyond).
-pub fn ridge_contrast(p: f64, a: f64, sigma: f64) -> Option<f64> {
-    let limit = a / (sigma * (2.0 * std::f64::consts::PI).sqrt());
-    if !(p > 0.0 && a > 0.0 && sigma > 0.0 && p < limit) {
-        return None;
-    }
-    let c = a / (2.0 * std::f64::consts::SQRT_2 * sigma);
-    let g = |x: f64| x * erf(c / x) - p;
-    // g(P) < 0; g grows to limit − P > 0.
-    let (mut lo, mut hi) = (p, p);
-    for _ in 0..200 {
-        hi *= 2.0;
-        if g(hi) > 0.0 {
-            break;
-        }
-    }
-    if g(hi) <= 0.0 {
-        return None;
-    }
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if g(mid) > 0.0 {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-        if hi - lo <= 1e-9 * hi {
-            break;
-        }
-    }
-    Some(0.5 * (lo + hi))
 }
 
 /// The spikes of a histogram (see the module docs, 1.).
@@ -733,10 +709,27 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     let wide = sigma.map(|s| RIDGE_WIDE * s * d);
     let mut readings = vec![0.0; bins.n];
     let mut spike_edges = vec![0u64; bins.n];
-    // Per ridge: its fit's height, area and foot, and the value at its fitted middle.
-    let mut ridges: Vec<(f64, f64, f64, f64)> = Vec::new();
+    // Per ridge: its fit's height, area and foot, the value at its fitted middle and the
+    // part's shape there.
+    let mut ridges: Vec<(f64, f64, f64, f64, thin::Shape)> = Vec::new();
     let mut reading_list: Vec<(f64, f64)> = Vec::new();
     let mut steps: Vec<(f64, f64)> = Vec::new();
+    // A side on a ball or a rod that levels off reads its middle, which the blur keeps
+    // short of the material (by 4 % on a ball 2.9 blur widths in radius): the material's
+    // value is the one such a part of that middle and ridge area shows (the edge's
+    // other side its surroundings).
+    // (That value is the material's: the step's extrapolation to its plateaus leaves it.)
+    let lifted = |s: &brick::Side, other: f32| -> Option<f64> {
+        let (r, sig) = (s.ridge?, sigma? * d);
+        let shape = thin::Shape::of_hessian(s.bends.map(f64::from));
+        let p = (s.top - other) as f64;
+        let same_sign = p * r.peak as f64 > 0.0;
+        if shape == thin::Shape::Plate || !same_sign {
+            return None;
+        }
+        thin::ridge_contrast(p.abs(), (r.area as f64).abs(), sig, shape)
+            .map(|dl| other as f64 + p.signum() * dl)
+    };
     for e in &ev.edges {
         let [p, q] = &e.sides;
         let lv = [level(p, e.g, q.value, wide), level(q, e.g, p.value, wide)];
@@ -749,13 +742,23 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                 && s.top.is_finite()
                 && !wide.is_some_and(|w| ridge_width(&r) >= w)
             {
-                ridges.push((r.peak as f64, r.area as f64, r.base as f64, s.top as f64));
+                ridges.push((
+                    r.peak as f64,
+                    r.area as f64,
+                    r.base as f64,
+                    s.top as f64,
+                    thin::Shape::of_hessian(s.bends.map(f64::from)),
+                ));
             }
         }
         if let [Some(u), Some(v)] = lv
             && (u - v).abs() >= contrast_min
         {
             let (u, v) = plateaus(u, v, [p.gmag, q.gmag], e.g, a);
+            let (u, v) = (
+                lifted(p, q.value).unwrap_or(u),
+                lifted(q, p.value).unwrap_or(v),
+            );
             steps.push((u, v));
             for x in [u, v] {
                 // A reading within the noise of a fill is the fill's (the interpolation
@@ -882,7 +885,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     // survey's estimate, on thin parts only, is theirs and biased), no ridge is inverted.
     let blur_of_steps = step_sigmas.len() as f64 >= MIN_READINGS;
     if let Some(sig) = sigma.map(|s| s * d) {
-        for &(peak, area, base, top) in &ridges {
+        for &(peak, area, base, top, shape) in &ridges {
             let sign = peak.signum();
             let (p, ar) = (peak.abs(), area.abs());
             let Some(k) = nearest(&cands, base) else {
@@ -891,7 +894,8 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             let foot = &cands[k];
             if area * peak <= 0.0
                 || !keep[bins.of(base)]
-                || (base - foot.value).abs() > FOOT_SPREADS * foot.spread.max(s0)
+                || (base - foot.value).abs()
+                    > FOOT_SPREADS * foot.spread.max(s0) + FOOT_SHARE * peak.abs()
             {
                 continue;
             }
@@ -930,17 +934,19 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
             // overshoots its flat top, by 5 % at 4 blur widths, and sinks its base).
             let p = top - foot.value;
             // A lower ridge, or a sharper blur, for a plate of the same area: a lower contrast.
-            let lo = ridge_contrast(
+            let lo = thin::ridge_contrast(
                 p * (1.0 - RIDGE_PRECISION),
                 ar,
                 sig * (1.0 - BLUR_PRECISION),
+                shape,
             );
-            let hi = ridge_contrast(
+            let hi = thin::ridge_contrast(
                 p * (1.0 + RIDGE_PRECISION),
                 ar,
                 sig * (1.0 + BLUR_PRECISION),
+                shape,
             );
-            match (ridge_contrast(p, ar, sig), lo, hi) {
+            match (thin::ridge_contrast(p, ar, sig, shape), lo, hi) {
                 (Some(dl), Some(l), Some(u)) if blur_of_steps && u / l <= WELL_CONDITIONED => {
                     let v = foot.value + dl;
                     implied_list.push((v, noise));
