@@ -443,4 +443,22 @@ fn thin_only_parts_thick_enough_to_tell_are_their_material() {
             );
         }
     }
+    // Steel only as three slanted rods of radius 2.2 (their axes 96 % of the steel): told
+    // as rods from their ridges alone.
+    let rods = (0..3)
+        .map(|k| Primitive {
+            shape: Shape::Cylinder {
+                a: [33.2, 10.3 + 9.0 * k as f64, 8.1],
+                b: [35.7, 11.1 + 9.0 * k as f64, 32.4],
+                radius: 2.2,
+            },
+            material: 2,
+            priority: 2,
+        })
+        .collect();
+    let (scene, s) = scene_with("thin_rods", 0.8, rods);
+    let values: Vec<f64> = scene.materials.iter().map(|m| m.value).collect();
+    eprintln!("steel rods: {} {:?}", s.flags(), s.notes);
+    assert_eq!(judge(&values, &s), None, "rods: {}", s.flags());
+    assert_eq!(s.materials[2].source, ctmesh::suggest::Source::Thin);
 }
