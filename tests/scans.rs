@@ -115,11 +115,9 @@ const OPEN: &[Open] = &[
         ..open("ctl_plastic_al_i0_1e5")
     },
     // Metal streaks: edge-points along the streaks.
-    // Components off by 9 in all (ISO50 14): the offsets' plateau rule (no ridge looked for
-    // in a material's range) took it from 8 while spurious area went 16.1 → 13.0 % and label
-    // accuracy 77.1 → 80.8 %.
+    // Components off by 8 in all (ISO50 14).
     Open {
-        components: Some(9),
+        components: Some(8),
         ..open("steel_in_plastic")
     },
     Open {
@@ -137,9 +135,9 @@ const OPEN: &[Open] = &[
         labels: Some(0.958),
         ..open("cone_steel_al_poly")
     },
-    // Thin walls next to thin gaps, a thin shell, wires: parts under a voxel cannot be held
-    // by labels on the grid, and the implicit functions average a thin part's two faces
-    // and bias curved ones outward (issue 16).
+    // Thin walls next to thin gaps, a thin shell: parts under a voxel cannot be held by
+    // labels on the grid, and the implicit functions average a thin part's two faces and
+    // bias curved ones outward (issue 16).
     Open {
         components: Some(16),
         spurious: Some(0.027),
@@ -153,10 +151,6 @@ const OPEN: &[Open] = &[
     Open {
         median: Some(0.085),
         ..open("thin_shell")
-    },
-    Open {
-        median: Some(0.145),
-        ..open("wire")
     },
 ];
 

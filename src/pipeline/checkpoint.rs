@@ -34,8 +34,9 @@ const MAGIC: &[u8; 8] = b"CTMESHCK";
 /// contour units' pieces mark the faces on the volume's box, and those of a job that writes
 /// the solids (stage `contour-closure`) carry the box closure. 7: the contour units'
 /// crossings come from the crossings' own implicit functions, and their counts carry
-/// `fallback_crossings`.
-pub const FORMAT_VERSION: u32 = 7;
+/// `fallback_crossings`. 8: the offsets units carry each thin part's shape (plate, rod,
+/// ball), and its middle along the normal for rods and balls.
+pub const FORMAT_VERSION: u32 = 8;
 
 /// zstd level: fast, still 3–5× on edge-points and labels.
 const LEVEL: i32 = 1;

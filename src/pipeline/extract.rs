@@ -734,6 +734,7 @@ pub fn edges_and_labels_in(
     let mut votes: Vec<f64> = Vec::new();
     let mut shifts = vec![0f32; points.len()];
     let mut centres = vec![[f32::NAN; 2]; points.len()];
+    let mut shapes = vec![[0u8; 2]; points.len()];
     driver.map_bricks_saved(
         "offsets",
         SampleForm::F32,
@@ -764,9 +765,16 @@ pub fn edges_and_labels_in(
                 energy::votes(&o.pairs, &cfg.materials, &mut votes);
             }
             let ks = &by_brick[brick.index as usize];
-            for (((&k, q), &s), &c) in ks.iter().zip(&o.pairs).zip(&o.shifts).zip(&o.centres) {
+            for ((((&k, q), &s), &c), &sh) in ks
+                .iter()
+                .zip(&o.pairs)
+                .zip(&o.shifts)
+                .zip(&o.centres)
+                .zip(&o.shapes)
+            {
                 shifts[k as usize] = s;
                 centres[k as usize] = c;
+                shapes[k as usize] = sh;
                 offs[k as usize] = q.map(|p| PackedOffset::pack(&p));
                 for p in q {
                     match p.stop {
@@ -853,7 +861,9 @@ pub fn edges_and_labels_in(
         }
         let pair = offs[k].map(|q| q.unpack());
         let values = l.map(|m| cfg.materials[m as usize].value);
-        if let Some(s) = offsets::thin_face_shift(&pair, *c, values, d).map(|s| s as f32) {
+        if let Some(s) =
+            offsets::thin_face_shift(&pair, *c, shapes[k], values, d, raw_sigma).map(|s| s as f32)
+        {
             let e = &mut points[k];
             let n = e.n;
             for ((p, n), sp) in e.p.iter_mut().zip(n).zip(info.spacing) {
@@ -864,6 +874,7 @@ pub fn edges_and_labels_in(
     }
     report.thin_placed = thin_shifts.len() as u64;
     drop(centres);
+    drop(shapes);
     Ok(EdgeResult {
         grid,
         points,

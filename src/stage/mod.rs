@@ -13,4 +13,5 @@ pub mod implicit;
 pub mod iso;
 pub mod offsets;
 pub mod regions;
+pub mod thin;
 pub mod topology;

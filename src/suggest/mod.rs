@@ -34,7 +34,7 @@
 //!    are moved out to the plateaus the blurred step tends to ([`plateaus`]: the sides
 //!    stop where `|g|` has fallen to a share of the edge's, short of the plateau by the
 //!    Gaussian tail beyond) — but a side on a ball or a rod that levels off reads the
-//!    value its middle and ridge area imply ([`thin`]: such a part's middle stays short of
+//!    value its middle and ridge area imply ([`crate::stage::thin`]: such a part's middle stays short of
 //!    its material, by 4 % for a ball 2.9 blur widths in radius). The joint histogram's
 //!    value bins reach an eighth of the range beyond both ends, where these readings of
 //!    parts that never reach their value lie.
@@ -52,7 +52,7 @@
 //! 6. **Thin parts.** A ridge of height `P` and area `A` over a foot `b` is what a plate of
 //!    contrast `Δ` and width `w = A/Δ` shows under the blur σ where
 //!    `P = Δ·erf(w/(2√2σ))` (a rod's or a ball's, told by the Hessian at the middle, in
-//!    [`thin`]). A ridge that no candidate predicts is inverted for `Δ`, from the value at
+//!    [`crate::stage::thin`]). A ridge that no candidate predicts is inverted for `Δ`, from the value at
 //!    its fitted middle over its foot's material (the fitted Gaussian's height overshoots
 //!    a plate that levels off, by 5 % at 4 blur widths, and sinks its foot, which
 //!    [`FOOT_SHARE`] allows for; the middles of rims and corners, which slope along the
@@ -72,12 +72,12 @@
 //!    least 2 % of it. Values and tolerances are rounded as `-m` prints them.
 
 pub mod brick;
-pub mod thin;
 
 use serde::Serialize;
 
 use crate::stage::edges::sigma::MAXWELL_MEDIAN;
 use crate::stage::offsets::{Ridge, Stop, erf};
+use crate::stage::thin;
 use crate::stats::{Histogram, fmt_num, round_num};
 use crate::volume::DType;
 use brick::{EdgeSample, G_BINS, JointHistogram};

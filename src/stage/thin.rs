@@ -1,4 +1,8 @@
-//! Step 6 of the module docs: the contrast of a thin part from its ridge.
+//! The blurred thin part (METHOD.md, "What the published method does": a part thinner than
+//! the blur never reaches its material's value): what a plate, a rod or a ball shows across
+//! its middle under a Gaussian blur, for the offsets stage, which places such parts' faces
+//! ([`super::offsets::thin_shift`]), and for the suggestions, which read their materials
+//! ([`crate::suggest`], step 6).
 //!
 //! A part of contrast `Δ` over its surroundings, blurred by a Gaussian of width σ, shows
 //! across its middle a ridge whose height over the foot is `P = Δ·h(r)` and whose area (the
@@ -32,6 +36,15 @@ pub enum Shape {
 const CURVES_SHARE: f64 = 0.5;
 
 impl Shape {
+    /// From its `as u8` (anything else a plate).
+    pub fn from_u8(v: u8) -> Shape {
+        match v {
+            1 => Shape::Rod,
+            2 => Shape::Ball,
+            _ => Shape::Plate,
+        }
+    }
+
     /// From the eigenvalues of the Hessian at the part's middle: one large one a plate, two
     /// a rod, three a ball.
     pub fn of_hessian(eigen: [f64; 3]) -> Shape {
@@ -89,6 +102,26 @@ impl Shape {
                     })
             }
         }
+    }
+
+    /// The size `r` whose area is `x` (`a⁻¹`, from a table; `None` beyond it, where the
+    /// part levels off, or for `x ≤ 0`).
+    pub fn size_at_area(self, x: f64) -> Option<f64> {
+        let t = &tables()[self as usize];
+        if x.is_nan() || x <= 0.0 {
+            return None;
+        }
+        let i = t.area.partition_point(|&a| a < x);
+        if i >= t.area.len() {
+            return None;
+        }
+        let (a0, r0) = if i == 0 {
+            (0.0, 0.0)
+        } else {
+            (t.area[i - 1], i as f64 * R_STEP)
+        };
+        let f = (x - a0) / (t.area[i] - a0);
+        Some(r0 + f * ((i + 1) as f64 * R_STEP - r0))
     }
 
     /// `h` at the size whose area is `x` (`a⁻¹`, from a table; beyond it the part levels
@@ -281,6 +314,18 @@ mod tests {
             29000.0 * sigma * Shape::Ball.area(2.6),
         );
         assert!(ridge_contrast(p, a, sigma, Shape::Plate).unwrap() < 0.97 * 29000.0);
+    }
+
+    #[test]
+    fn the_size_is_recovered_from_the_area() {
+        for shape in [Shape::Plate, Shape::Rod, Shape::Ball] {
+            for r in [0.3, 0.9, 1.7, 3.2, 6.0] {
+                let got = shape.size_at_area(shape.area(r)).unwrap();
+                assert!((got - r).abs() < 2e-4, "{shape:?} {r}: {got}");
+            }
+            assert_eq!(shape.size_at_area(0.0), None);
+            assert_eq!(shape.size_at_area(1e9), None);
+        }
     }
 
     #[test]
