@@ -462,3 +462,42 @@ fn thin_only_parts_thick_enough_to_tell_are_their_material() {
     assert_eq!(judge(&values, &s), None, "rods: {}", s.flags());
     assert_eq!(s.materials[2].source, ctmesh::suggest::Source::Thin);
 }
+
+#[test]
+fn an_inclusion_too_small_to_tell_is_no_material_and_info_says_so() {
+    // A steel ball of 51 voxels under a blur of 1 (measured 1.1): its middle stays at about
+    // 80 % of the steel, where its inversion is not well conditioned (a 2 % error in its
+    // height and 5 % in the blur move the value by more than ±6 %; a ball needs a radius of
+    // about 2.6 blur widths). So no value is suggested; a note says what reads above which
+    // value, though its ridges are few beside the aluminium block's.
+    let (scene, s) = scene_with(
+        "small_inclusion",
+        1.0,
+        vec![Primitive {
+            shape: Shape::Sphere {
+                centre: [37.0, 24.0, 20.0],
+                radius: 2.3,
+            },
+            material: 2,
+            priority: 2,
+        }],
+    );
+    eprintln!("small inclusion: {} {:?}", s.flags(), s.notes);
+    let values: Vec<f64> = scene.materials[..2].iter().map(|m| m.value).collect();
+    assert_eq!(judge(&values, &s), None, "{}", s.flags());
+    let note = s
+        .notes
+        .iter()
+        .find(|n| n.contains("thin parts"))
+        .unwrap_or_else(|| panic!("no note on the inclusion: {:?}", s.notes));
+    let above: f64 = note
+        .split("reads above ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{note}"));
+    assert!(
+        above > values[1] && above < scene.materials[2].value,
+        "{note}"
+    );
+}

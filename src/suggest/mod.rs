@@ -61,8 +61,11 @@
 //!    ±6 % for a ridge height known to 2 % and a blur to 5 % ([`WELL_CONDITIONED`]: a plate
 //!    at least about [`THIN_TOLD`] blur widths thick) — the ridges that agree on `b + Δ`
 //!    make a thin-only material. Thinner parts show their area more than their value (the
-//!    thin limit `P → A/(σ√(2π))`); their material cannot be told and `info` says so, with
-//!    the value it reads above.
+//!    thin limit `P → A/(σ√(2π))`; a rod or a ball needs a radius of about 2.2 or 2.6 blur
+//!    widths); their material cannot be told and `info` says so, with the value it reads
+//!    above, where such ridges are [`UNKNOWN_SHARE`] of all on materials' feet or where
+//!    they agree on their tops above every material suggested ([`AGREE_SHARE`]: a small
+//!    inclusion, whose ridges are few).
 //! 7. **Artefacts set aside** (each with its reason): a candidate pinned at the type's limit
 //!    or at 0 with no surface (no edge readings), and a candidate without a surface whose
 //!    voxels lie in one slab of the volume (a cone-beam band).
@@ -278,6 +281,9 @@ const THIN_TOLD: f64 = 3.6;
 /// Ridges no material explains and no inversion can place are worth a note when they are
 /// this share of the ridges on materials' feet.
 const UNKNOWN_SHARE: f64 = 0.1;
+/// Unexplained ridges whose tops lie within this share of their height of each other (10 %
+/// to 90 %) are one kind of part, worth a note however few.
+const AGREE_SHARE: f64 = 0.1;
 /// A thin-only material needs this many agreeing ridges.
 pub const MIN_THIN: f64 = 12.0;
 /// A candidate without a surface whose voxels lie in one slab by this share is a band.
@@ -1004,22 +1010,33 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
         cands.sort_by(|x, y| x.value.total_cmp(&y.value));
     }
     let explained: u64 = cands.iter().map(|c| c.thin).sum();
+    unknown_peak.sort_by(f64::total_cmp);
+    // Ridges that agree on their tops, above every material suggested, are one kind of
+    // part (a small inclusion too small to tell), however few beside the rest.
+    let agree = unknown_peak.len() as f64 >= MIN_THIN && {
+        let q = |f: f64| unknown_peak[((unknown_peak.len() - 1) as f64 * f) as usize];
+        let foot = cands.first().map_or(0.0, |c| c.value);
+        let brightest = cands
+            .iter()
+            .map(|c| c.value)
+            .fold(f64::NEG_INFINITY, f64::max);
+        q(0.1) > brightest && q(0.9) - q(0.1) <= AGREE_SHARE * (q(0.5) - foot).abs()
+    };
     if unknown as f64 >= MIN_THIN
         && !thin_made
-        && unknown as f64 >= UNKNOWN_SHARE * (explained + unknown) as f64
+        && (agree || unknown as f64 >= UNKNOWN_SHARE * (explained + unknown) as f64)
     {
-        unknown_peak.sort_by(f64::total_cmp);
         let top = unknown_peak[unknown_peak.len() * 9 / 10];
         let why = if blur_of_steps {
             format!(
-                "under the blur ({:.2} voxels) a part thinner than about {THIN_TOLD} blur widths shows its area more than its value",
+                "under the blur ({:.2} voxels) a plate thinner than about {THIN_TOLD} blur widths, a rod or a ball under about 2.2 or 2.6 in radius, shows its area more than its value",
                 sigma.unwrap_or(0.0)
             )
         } else {
             "no step edge measures the blur their inversion needs".to_string()
         };
         out.notes.push(format!(
-            "{unknown} sampled ridges of thin parts are no material suggested ({why}); their material reads above {} (add it with -m if it is one)",
+            "{unknown} sampled ridges of small or thin parts are no material suggested ({why}); their material reads above {} (add it with -m if it is one)",
             fmt_num(top)
         ));
     }
