@@ -278,6 +278,20 @@ fn a_small_dense_inclusion_is_suggested_though_it_makes_no_histogram_peak() {
     }
 }
 
+/// The value `info`'s note on small or thin parts says their material reads above.
+fn reads_above(s: &Suggestions, what: &str) -> f64 {
+    let note = s
+        .notes
+        .iter()
+        .find(|n| n.contains("thin parts"))
+        .unwrap_or_else(|| panic!("{what}: no note on small or thin parts: {:?}", s.notes));
+    note.split("reads above ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{what}: {note}"))
+}
+
 #[test]
 fn thin_only_parts_too_thin_to_tell_are_no_material_and_info_says_so() {
     // Aluminium only as fins 2 voxels thick (under a blur of about a voxel they reach 68 %
@@ -312,19 +326,12 @@ fn thin_only_parts_too_thin_to_tell_are_no_material_and_info_says_so() {
         assert_eq!(s.materials.len(), 1, "{name}: {}", s.flags());
         assert!((s.materials[0].value - scene.materials[0].value).abs() < 0.03 * 11000.0);
         let al = scene.materials[1].value;
-        let note = s
-            .notes
-            .iter()
-            .find(|n| n.contains("thin parts"))
-            .unwrap_or_else(|| panic!("{name}: no note on the thin parts: {:?}", s.notes));
         // The value it reads above is a lower bound of the aluminium's.
-        let above: f64 = note
-            .split("reads above ")
-            .nth(1)
-            .and_then(|t| t.split_whitespace().next())
-            .and_then(|t| t.parse().ok())
-            .unwrap_or_else(|| panic!("{name}: {note}"));
-        assert!(above > s.materials[0].value && above < al, "{name}: {note}");
+        let above = reads_above(&s, name);
+        assert!(
+            above > s.materials[0].value && above < al,
+            "{name}: {above}"
+        );
     }
 }
 
@@ -485,19 +492,9 @@ fn an_inclusion_too_small_to_tell_is_no_material_and_info_says_so() {
     eprintln!("small inclusion: {} {:?}", s.flags(), s.notes);
     let values: Vec<f64> = scene.materials[..2].iter().map(|m| m.value).collect();
     assert_eq!(judge(&values, &s), None, "{}", s.flags());
-    let note = s
-        .notes
-        .iter()
-        .find(|n| n.contains("thin parts"))
-        .unwrap_or_else(|| panic!("no note on the inclusion: {:?}", s.notes));
-    let above: f64 = note
-        .split("reads above ")
-        .nth(1)
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("{note}"));
+    let above = reads_above(&s, "the inclusion");
     assert!(
         above > values[1] && above < scene.materials[2].value,
-        "{note}"
+        "{above}"
     );
 }
