@@ -734,7 +734,7 @@ pub fn edges_and_labels_in(
     let mut votes: Vec<f64> = Vec::new();
     let mut shifts = vec![0f32; points.len()];
     let mut centres = vec![[f32::NAN; 2]; points.len()];
-    let mut shapes = vec![[0u8; 2]; points.len()];
+    let mut shapes = vec![[crate::stage::thin::Shape::Plate; 2]; points.len()];
     driver.map_bricks_saved(
         "offsets",
         SampleForm::F32,

@@ -95,7 +95,7 @@
 //! of the grid `|g|`) and the Hessian (second central differences); the profiles read `I` by
 //! Catmull-Rom.
 
-use crate::geom::floor_i64;
+use crate::geom::{dot, floor_i64};
 use crate::grid::Extent;
 use crate::stage::regions::nearest_material;
 use crate::stage::thin::Shape;
@@ -1214,25 +1214,19 @@ pub fn offsets(
                 if *sh != Shape::Plate {
                     // A rod or a ball curves across every line through its middle: its
                     // middle along the edge's normal is the fit along the normal.
-                    let hn = f.hessian(q.pos);
-                    let curv = (0..3)
-                        .map(|i| {
-                            (0..3)
-                                .map(|j| e.normal[i] * hn[i][j] * e.normal[j])
-                                .sum::<f64>()
-                        })
-                        .sum::<f64>();
+                    let hn = f.hessian(q.pos).map(|row| dot(row, e.normal));
+                    let curv = dot(e.normal, hn);
                     if let Some((_, on_n)) =
                         ridge_along(&f, q.pos, e.normal, curv, params, &mut buf)
                     {
                         *c = along_n(&on_n);
                     }
-                } else if crate::geom::dot(axis.dir, e.normal).abs() >= THIN_AXIS_COS {
+                } else if dot(axis.dir, e.normal).abs() >= THIN_AXIS_COS {
                     *c = along_n(&axis);
                 }
             }
             centres.push(centre);
-            shapes.push(shape.map(|s| s as u8));
+            shapes.push(shape);
             let mut shift = 0.0;
             if pair.iter().all(|q| q.ridge.is_none()) {
                 let s = step_sigma(&f, e, params);
@@ -1294,9 +1288,8 @@ pub struct Around {
     /// height per blur width (beyond [`TOP_NOISE`] noise deviations per voxel): near a
     /// rim or a corner, where the part falls short of its height (by 1.2 % at that slope).
     pub top: f32,
-    /// With [`Around::top`], the eigenvalues of the Hessian there (physical units): the
-    /// directions the part curves in (a plate one, a rod two, a ball three).
-    pub bends: [f32; 3],
+    /// With [`Around::top`], the part's shape there ([`shape_at`]).
+    pub shape: Shape,
 }
 
 /// See [`Around::top`]: `φ(2.27) = 0.03`, `1 − Φ(2.27) = 1.2 %`.
@@ -1325,8 +1318,8 @@ pub fn sides(
         .iter()
         .map(|e| {
             let mut pair = [descend(&f, e, 1.0, params), descend(&f, e, -1.0, params)];
-            let (mut tops, mut bends) = ([f32::NAN; 2], [[f32::NAN; 3]; 2]);
-            for ((q, top), bend) in pair.iter_mut().zip(&mut tops).zip(&mut bends) {
+            let (mut tops, mut shapes) = ([f32::NAN; 2], [Shape::Plate; 2]);
+            for ((q, top), shape) in pair.iter_mut().zip(&mut tops).zip(&mut shapes) {
                 let found = ridge_of(&f, q, params, &mut buf);
                 q.ridge = found.map(|r| r.0);
                 if let Some((r, axis)) = found
@@ -1334,19 +1327,16 @@ pub fn sides(
                 {
                     // Its slope along the part (across it, the middle is flat).
                     let g = f.gradient(axis.centre).map(f64::from);
-                    let across = (0..3).map(|a| g[a] * axis.dir[a]).sum::<f64>();
-                    let along = (0..3)
-                        .map(|a| (g[a] - across * axis.dir[a]).powi(2))
-                        .sum::<f64>()
-                        .sqrt();
+                    let across = dot(g, axis.dir);
+                    let along = crate::geom::norm(crate::geom::sub(
+                        g,
+                        crate::geom::scale(axis.dir, across),
+                    ));
                     let flat = TOP_SLOPE * (r.peak as f64).abs() / sigma
                         + TOP_NOISE * params.noise / params.d();
                     if along <= flat {
                         *top = f.value_cubic(axis.centre) as f32;
-                        let h = f.hessian(axis.centre);
-                        let m = nalgebra::Matrix3::from_fn(|i, j| h[i][j]);
-                        let e = m.symmetric_eigenvalues();
-                        *bend = [e[0] as f32, e[1] as f32, e[2] as f32];
+                        *shape = shape_at(&f, axis.centre);
                     }
                 }
             }
@@ -1363,7 +1353,7 @@ pub fn sides(
                     beyond: at(e.normal, side * reach) as f32,
                     across: across as f32,
                     top: tops[(side < 0.0) as usize],
-                    bends: bends[(side < 0.0) as usize],
+                    shape: shapes[(side < 0.0) as usize],
                 }
             });
             (pair, around)
@@ -1382,9 +1372,9 @@ pub struct Offsets {
     /// along `n`: the signed distance along `n` (physical) from the edge-point to the
     /// part's fitted middle; NaN elsewhere ([`thin_shift`]).
     pub centres: Vec<[f32; 2]>,
-    /// Per side, the shape of that thin part ([`Shape`] as `u8`: plate, rod, ball), which
-    /// sets its faces' distance from its middle ([`thin_shift`]).
-    pub shapes: Vec<[u8; 2]>,
+    /// Per side, the shape of that thin part (a plate where there is none), which sets its
+    /// faces' distance from its middle ([`thin_shift`]).
+    pub shapes: Vec<[Shape; 2]>,
 }
 
 /// The axis across a thin part and an edge's normal agree to this cosine at least for the
@@ -1407,7 +1397,7 @@ const THIN_BASE: f64 = 0.25;
 pub fn thin_face_shift(
     pair: &[OffsetPoint; 2],
     centres: [f32; 2],
-    shapes: [u8; 2],
+    shapes: [Shape; 2],
     values: [f64; 2],
     d: f64,
     sigma: Option<f64>,
@@ -1417,13 +1407,12 @@ pub fn thin_face_shift(
         if pair[1 - s].ridge.is_some() {
             return None;
         }
-        let shape = Shape::from_u8(shapes[s]);
         thin_shift(
             &ridge,
             centres[s],
             [values[s], values[1 - s]],
             d,
-            shape,
+            shapes[s],
             sigma,
         )
     })
@@ -1993,7 +1982,7 @@ mod tests {
                         };
                         let o = offsets(&v, &ext, &[e], &params(Some(sigma)));
                         let r = o.pairs[0][0].ridge.expect("the part's side is a ridge");
-                        assert_eq!(Shape::from_u8(o.shapes[0][0]), Shape::Plate, "{case}");
+                        assert_eq!(o.shapes[0][0], Shape::Plate, "{case}");
                         assert!(o.centres[0][1].is_nan(), "{case}: the outside is flat");
                         let values = [base + delta, base];
                         let shift =
@@ -2091,7 +2080,7 @@ mod tests {
                 let o = offsets(&v, &ext, &[e], &params(Some(sigma)));
                 let case = format!("radius {radius} at {angle}");
                 let r = o.pairs[0][1].ridge.expect("the rod's side is a ridge");
-                assert_eq!(Shape::from_u8(o.shapes[0][1]), Shape::Rod, "{case}");
+                assert_eq!(o.shapes[0][1], Shape::Rod, "{case}");
                 let values = [base + delta, base];
                 let shift = thin_shift(&r, o.centres[0][1], values, 1.0, Shape::Rod, Some(sigma))
                     .unwrap_or_else(|| panic!("{case}: not placed"));

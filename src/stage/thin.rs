@@ -24,7 +24,7 @@ use std::sync::OnceLock;
 use crate::stage::offsets::erf;
 
 /// The shape of a thin part, by the directions it curves in at its middle.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Shape {
     Plate,
     Rod,
@@ -36,15 +36,6 @@ pub enum Shape {
 const CURVES_SHARE: f64 = 0.5;
 
 impl Shape {
-    /// From its `as u8` (anything else a plate).
-    pub fn from_u8(v: u8) -> Shape {
-        match v {
-            1 => Shape::Rod,
-            2 => Shape::Ball,
-            _ => Shape::Plate,
-        }
-    }
-
     /// From the eigenvalues of the Hessian at the part's middle: one large one a plate, two
     /// a rod, three a ball.
     pub fn of_hessian(eigen: [f64; 3]) -> Shape {
@@ -107,42 +98,48 @@ impl Shape {
     /// The size `r` whose area is `x` (`a⁻¹`, from a table; `None` beyond it, where the
     /// part levels off, or for `x ≤ 0`).
     pub fn size_at_area(self, x: f64) -> Option<f64> {
-        let t = &tables()[self as usize];
-        if x.is_nan() || x <= 0.0 {
-            return None;
+        match locate(&tables()[self as usize].area, x) {
+            At::Inside(i, f) => {
+                let r0 = i as f64 * R_STEP;
+                Some(r0 + f * ((i + 1) as f64 * R_STEP - r0))
+            }
+            At::None | At::Beyond => None,
         }
-        let i = t.area.partition_point(|&a| a < x);
-        if i >= t.area.len() {
-            return None;
-        }
-        let (a0, r0) = if i == 0 {
-            (0.0, 0.0)
-        } else {
-            (t.area[i - 1], i as f64 * R_STEP)
-        };
-        let f = (x - a0) / (t.area[i] - a0);
-        Some(r0 + f * ((i + 1) as f64 * R_STEP - r0))
     }
 
     /// `h` at the size whose area is `x` (`a⁻¹`, from a table; beyond it the part levels
     /// off, `h = 1` to 1e-15).
     fn height_at_area(self, x: f64) -> f64 {
         let t = &tables()[self as usize];
-        if x.is_nan() || x <= 0.0 {
-            return 0.0;
-        }
-        let i = t.area.partition_point(|&a| a < x);
-        if i == 0 {
+        match locate(&t.area, x) {
+            At::None => 0.0,
             // Below the first step the thin limit holds: h/a = 1/√(2π).
-            return x / (2.0 * std::f64::consts::PI).sqrt();
+            At::Inside(0, _) => x / (2.0 * std::f64::consts::PI).sqrt(),
+            At::Inside(i, f) => t.height[i - 1] + f * (t.height[i] - t.height[i - 1]),
+            At::Beyond => 1.0,
         }
-        if i >= t.area.len() {
-            return 1.0;
-        }
-        let (a0, a1) = (t.area[i - 1], t.area[i]);
-        let f = (x - a0) / (a1 - a0);
-        t.height[i - 1] + f * (t.height[i] - t.height[i - 1])
     }
+}
+
+/// Where a value falls in a table of `r = (i + 1)·R_STEP`.
+enum At {
+    /// No size: NaN or `x ≤ 0`.
+    None,
+    /// Between entries `i − 1` and `i` (`r = 0, a = 0` before entry 0), at the fraction `f`.
+    Inside(usize, f64),
+    Beyond,
+}
+
+fn locate(area: &[f64], x: f64) -> At {
+    if x.is_nan() || x <= 0.0 {
+        return At::None;
+    }
+    let i = area.partition_point(|&a| a < x);
+    if i >= area.len() {
+        return At::Beyond;
+    }
+    let a0 = if i == 0 { 0.0 } else { area[i - 1] };
+    At::Inside(i, (x - a0) / (area[i] - a0))
 }
 
 /// Midpoint rule over 128 panels (the integrands are smooth on closed intervals).

@@ -17,6 +17,7 @@
 use crate::grid::{Extent, global_index};
 use crate::stage::edges::{self, EdgeError, EdgeParams, EdgeScratch, Samples};
 use crate::stage::offsets::{self, EdgeInput, OffsetParams, Ridge, Stop};
+use crate::stage::thin::Shape;
 use crate::stats::Histogram;
 
 /// The joint histogram's value bins reach this share of the volume's range beyond it at
@@ -53,7 +54,7 @@ impl JointHistogram {
         let octaves = (G_BINS - 1) as f64 / G_PER_OCTAVE;
         let n = h.counts.len();
         let pad = (n as f64 * PAD_SHARE).ceil() as usize;
-        let width = (h.hi - h.lo) / n as f64;
+        let width = h.bin_width();
         let bins = n + 2 * pad;
         JointHistogram {
             lo: h.lo - pad as f64 * width,
@@ -301,8 +302,8 @@ pub struct Side {
     /// fitted middle ([`offsets::Around::top`]; NaN without a ridge).
     pub ridge: Option<Ridge>,
     pub top: f32,
-    /// The eigenvalues of the Hessian at that middle ([`offsets::Around::bends`]).
-    pub bends: [f32; 3],
+    /// The part's shape at that middle ([`offsets::Around::shape`]).
+    pub shape: Shape,
 }
 
 /// A sampled edge-point: its global index, `|g|` and both sides (`+n` first).
@@ -400,7 +401,7 @@ pub fn edge_samples(
                 stop: q.stop,
                 ridge: q.ridge,
                 top: a.top,
-                bends: a.bends,
+                shape: a.shape,
             };
             EdgeSample {
                 index: p.index,

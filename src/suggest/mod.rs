@@ -722,18 +722,16 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
     let mut steps: Vec<(f64, f64)> = Vec::new();
     // A side on a ball or a rod that levels off reads its middle, which the blur keeps
     // short of the material (by 4 % on a ball 2.9 blur widths in radius): the material's
-    // value is the one such a part of that middle and ridge area shows (the edge's
-    // other side its surroundings).
-    // (That value is the material's: the step's extrapolation to its plateaus leaves it.)
+    // value is the one such a part of that middle and ridge area shows (the edge's other
+    // side its surroundings), and the step's extrapolation to its plateaus leaves it.
     let lifted = |s: &brick::Side, other: f32| -> Option<f64> {
         let (r, sig) = (s.ridge?, sigma? * d);
-        let shape = thin::Shape::of_hessian(s.bends.map(f64::from));
         let p = (s.top - other) as f64;
         let same_sign = p * r.peak as f64 > 0.0;
-        if shape == thin::Shape::Plate || !same_sign {
+        if s.shape == thin::Shape::Plate || !same_sign {
             return None;
         }
-        thin::ridge_contrast(p.abs(), (r.area as f64).abs(), sig, shape)
+        thin::ridge_contrast(p.abs(), (r.area as f64).abs(), sig, s.shape)
             .map(|dl| other as f64 + p.signum() * dl)
     };
     for e in &ev.edges {
@@ -753,7 +751,7 @@ pub fn suggest(ev: &Evidence) -> Suggestions {
                     r.area as f64,
                     r.base as f64,
                     s.top as f64,
-                    thin::Shape::of_hessian(s.bends.map(f64::from)),
+                    s.shape,
                 ));
             }
         }
